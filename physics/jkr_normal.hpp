@@ -7,7 +7,8 @@
 // Thornton's incremental form dN = 2 E* a dalpha (3 sqrt(N1) - 3 sqrt(Nc)) / (3 sqrt(N1) - sqrt(Nc))
 // (paper eq. 8) is exactly dN/dalpha of the pair above, but it is singular at separation
 // (N1 = Nc/9, a = a_f, where dalpha/da = 0), so we do NOT integrate it: each step a is solved
-// from alpha by Newton on the stable branch a >= a_f and N follows from a (total form, no drift).
+// from alpha by Newton on the stable branch a >= a_f, started from last step's a (history), and
+// N follows from a (total form, no drift).
 // Life cycle (§3.3): no force while approaching at alpha < 0 (no snap-in); the bond forms when
 // alpha first exceeds 0 (N = -8/9 Nc at alpha = 0), follows JKR in loading and unloading, stays
 // bonded at negative overlap down to alpha_f = -3 a_f^2 / R*, a_f^3 = pi gamma R*^2 / (4 E*)
@@ -36,9 +37,11 @@ struct JkrNormal {
   struct History {
     int32_t bonded = 0;  // 1 from first touch until alpha < alpha_f
     double N_prev = 0;   // normal force of the previous step (N)
+    double a_prev = 0;   // contact radius of the previous step (m): Newton's start
     template <class V> void visit(V&& v) {
       v("jkr_bonded", bonded, "1");
       v("normal_force_prev", N_prev, "N");
+      v("jkr_contact_radius_prev", a_prev, "m");
     }
   };
 
@@ -60,12 +63,23 @@ struct JkrNormal {
 
   // Stable-branch contact radius for an overlap alpha >= alpha_f. With x = sqrt(a):
   // f(x) = x^4 - C x - alpha R* = 0, C = 2 R* sqrt(pi gamma / E*). f is convex, and increasing
-  // for x > x_f = (C/4)^(1/3); Newton from x0 = (|alpha| R*)^(1/4) + C^(1/3) (where f(x0) >= 0)
-  // decreases monotonically to the root; we stop when it no longer decreases.
-  static double contact_radius(const Params& p, double Rstar, double alpha) {
+  // for x > x_f = (C/4)^(1/3). Newton from a start with f >= 0 decreases monotonically to the
+  // root; we stop when it no longer decreases. Start: sqrt(a_guess) (last step's radius, on the
+  // stable branch) moved right of the root by one Newton step if f < 0 there (convexity), else
+  // (a_guess = 0) x0 = (|alpha| R*)^(1/4) + C^(1/3), where f(x0) >= 0.
+  static double contact_radius(const Params& p, double Rstar, double alpha, double a_guess = 0.0) {
     const double C = 2.0 * Rstar * p.sqrt_pg_over_E;
     const double q = alpha * Rstar;
-    double x = std::sqrt(std::sqrt(std::abs(q))) + std::cbrt(C);
+    double x = std::sqrt(a_guess);
+    bool warm = a_guess > 0.0;
+    if (warm) {
+      const double x3 = x * x * x, fp = 4.0 * x3 - C, f = x3 * x - C * x - q;
+      if (f < 0.0) {
+        if (fp > 0.0) x -= f / fp;
+        warm = fp > 0.0 && x * x * x * x - C * x - q >= 0.0;
+      }
+    }
+    if (!warm) x = std::sqrt(std::sqrt(std::abs(q))) + std::cbrt(C);
     for (int it = 0; it < 200; ++it) {
       const double x3 = x * x * x;
       const double fp = 4.0 * x3 - C;
@@ -93,11 +107,12 @@ struct JkrNormal {
     if (h.bonded == 0) {
       if (alpha <= 0.0) return r;  // approaching: no force, no snap-in
       h.bonded = 1;                // first touch
-    } else if (alpha < separation_overlap(p, g.Rstar)) {
+    } else if (alpha < 0.0 && alpha < separation_overlap(p, g.Rstar)) {
       return r;  // bond breaks: caller resets the history
     }
     r.active = true;
-    const double a = contact_radius(p, g.Rstar, alpha);
+    const double a = contact_radius(p, g.Rstar, alpha, h.a_prev);
+    h.a_prev = a;
     const double a3 = a * a * a;
     r.a = a;
     r.N = 4.0 * p.Estar * a3 / (3.0 * g.Rstar) - 4.0 * p.sqrt_pgE * std::sqrt(a3);

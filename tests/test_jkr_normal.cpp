@@ -87,3 +87,19 @@ TEST(Jkr, WithoutSurfaceEnergyIsHertz) {
   EXPECT_NEAR(r.N, 4.0 / 3.0 * p.Estar * std::sqrt(1e-3) * std::pow(1e-6, 1.5), 1e-12);
   EXPECT_EQ(JkrNormal::detection_range(p, 1e-3), 0.0);
 }
+
+// Newton warm-started from any stable-branch radius (last step's, in the engine) lands on the
+// same root as the cold start, to rounding, whether the start lies left or right of the root.
+// At -0.27 (2% above alpha_f = -0.275) f'(x) -> 0: the root is ill-conditioned, a few ulp.
+TEST(Jkr, WarmStartedContactRadiusEqualsColdStart) {
+  Rig r;
+  const double xs[] = {-0.27, -0.2, -0.05, 0.0, 0.01, 0.3, 1.0, 10.0, 1000.0};
+  for (double x : xs) {
+    const double cold = JkrNormal::contact_radius(r.p, r.Rstar, x * r.unit);
+    for (double y : xs) {
+      const double guess = JkrNormal::contact_radius(r.p, r.Rstar, y * r.unit);
+      const double warm = JkrNormal::contact_radius(r.p, r.Rstar, x * r.unit, guess);
+      EXPECT_NEAR(warm / cold, 1.0, x < -0.25 ? 2e-15 : 4e-16) << x << " from " << y;
+    }
+  }
+}
