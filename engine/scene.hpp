@@ -54,6 +54,14 @@ struct SceneSpec {
   double overlap_tolerance = 1e-3;     // initial overlap allowed, fraction of the smaller radius
   // Blow-up guard: an overlap above this fraction of the smaller radius stops the run.
   double max_overlap_fraction = 0.1;
+  // Energy guard: every energy_check_interval steps the mechanical energy E = kinetic +
+  // gravitational + stored contact energy is computed; the run stops when E exceeds the lowest
+  // E of the last energy_check_window checks by more than max_energy_gain_fraction x the largest
+  // kinetic + sum of |contact energy| of those checks. Nothing in a scene supplies energy (the JKR
+  // surface energy is part of the contact energy). 0 disables.
+  double max_energy_gain_fraction = 0.05;
+  uint64_t energy_check_interval = 100;
+  int energy_check_window = 10;
 };
 
 // Rayleigh critical step over all particles: min over particles of pi R / v_R(material).

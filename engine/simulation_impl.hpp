@@ -78,6 +78,7 @@ class SimulationT final : public Simulation {
   ParticleStore& particles_mut() override {
     cells_valid_ = false;
     prev_valid_ = false;  // the caller may reorder: find last step's contacts by id
+    energy_window_.clear();  // the caller may change the energy
     return st_;
   }
   uint64_t step() const override { return step_; }
@@ -86,7 +87,10 @@ class SimulationT final : public Simulation {
   size_t pair_contact_count() const override { return active_pairs_; }
   size_t wall_contact_count() const override { return active_walls_; }
   std::string law_name() const override { return physics::law_name<Law>(); }
-  void set_wall_enabled(size_t w, bool on) override { wall_on_.at(w) = on; }
+  void set_wall_enabled(size_t w, bool on) override {
+    if (wall_on_.at(w) != on) energy_window_.clear();  // its contacts' energy goes or comes
+    wall_on_.at(w) = on;
+  }
   bool wall_enabled(size_t w) const override { return wall_on_.at(w); }
   void set_clock(uint64_t step, double time) override { step_ = step, time_ = time; }
   const PhaseTimes& phase_times() const override { return times_; }
@@ -155,6 +159,7 @@ class SimulationT final : public Simulation {
                          names[c] + "' with " + std::to_string(n));
     C.key_a = s.a;
     C.key_b = s.b;
+    energy_window_.clear();
     C.hist.assign(n, History{});
     prev_valid_ = false;  // the imported list is found by id at the next step
     for (size_t k = 0; k < n; ++k) {
@@ -551,6 +556,7 @@ class SimulationT final : public Simulation {
       g.vn = vc.dot(g.n);
       g.vt = vc - g.vn * g.n;
       g.dt = dt;
+      g.planar = Dim == 2;
       const physics::ContactForce r =
           Law::compute(pp_params_[st_.material[i] * nm + st_.material[j]], g, h);
       active += r.active;
@@ -584,6 +590,7 @@ class SimulationT final : public Simulation {
       g.vn = vc.dot(g.n);
       g.vt = vc - g.vn * g.n;
       g.dt = dt;
+      g.planar = Dim == 2;
       const physics::ContactForce res =
           Law::compute(pw_params_[st_.material[p] * nw + w], g, h);
       active += res.active;
@@ -621,12 +628,84 @@ class SimulationT final : public Simulation {
     throw RunError("overlap limit exceeded at step " + std::to_string(step_));
   }
 
-  [[noreturn]] void non_finite_error(long p) const {
+  std::string non_finite_message(long p) const {
     std::ostringstream m;
     m.precision(9);
     m << "particle id " << st_.id[p] << " has a non-finite force, velocity or spin at step "
       << step_ << ": force (" << st_.fx[p] << ", " << st_.fy[p] << ", " << st_.fz[p]
       << "), velocity (" << st_.vx[p] << ", " << st_.vy[p] << ", " << st_.vz[p] << ")";
+    return m.str();
+  }
+
+  // ---- energy guard ---------------------------------------------------------------------------
+  // Kinetic, gravitational (-m g.x) and stored contact energy of the state after a step, over
+  // this step's contact lists (valid until the next sort). Serial: the guard's verdict must not
+  // depend on the thread count.
+  struct Energy {
+    double kinetic = 0, gravity = 0, contacts = 0;
+    double contacts_abs = 0;  // sum of |U| per contact (JKR bonds store negative energy)
+    double mechanical() const { return kinetic + gravity + contacts; }
+  };
+  Energy energy_now() const {
+    Energy e;
+    e.kinetic = kinetic_energy();
+    const Vec3 g = spec_.gravity;
+    for (size_t p = 0; p < st_.size(); ++p)
+      e.gravity -= st_.mass[p] * (g[0] * st_.x[p] + g[1] * st_.y[p] + g[2] * st_.z[p]);
+    const size_t nm = spec_.materials.size(), nw = spec_.walls.size();
+    for (size_t k = 0; k < pc_.p.size(); ++k) {
+      const uint32_t i = pc_.p[k], j = pc_.q[k];
+      physics::ContactGeom g2;
+      const Vec3 d(st_.x[j] - st_.x[i], st_.y[j] - st_.y[i], st_.z[j] - st_.z[i]);
+      const double ri = st_.radius[i], rj = st_.radius[j];
+      g2.overlap = ri + rj - d.norm();
+      g2.Rstar = ri * rj / (ri + rj);
+      g2.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
+      g2.n = d.normalized(), g2.dt = dt_, g2.planar = Dim == 2;
+      const uint32_t a = st_.id[i] < st_.id[j] ? i : j, b = a == i ? j : i;
+      const double u = Law::energy(pp_params_[st_.material[a] * nm + st_.material[b]], g2, pc_.hist[k]);
+      e.contacts += u, e.contacts_abs += std::abs(u);
+    }
+    for (size_t k = 0; k < wc_.p.size(); ++k) {
+      const uint32_t p = wc_.p[k], w = wc_.q[k];
+      if (!wall_on_[w]) continue;
+      physics::ContactGeom g2;
+      wall_geometry(p, spec_.walls[w], g2.overlap, g2.n);
+      g2.Rstar = st_.radius[p], g2.mstar = st_.mass[p], g2.dt = dt_, g2.planar = Dim == 2;
+      const double u = Law::energy(pw_params_[st_.material[p] * nw + w], g2, wc_.hist[k]);
+      e.contacts += u, e.contacts_abs += std::abs(u);
+    }
+    return e;
+  }
+
+  void check_energy() {
+    const Energy e = energy_now();
+    energy_window_.push_back({step_, e.mechanical(), e.kinetic + e.contacts_abs});
+    if (energy_window_.size() > size_t(std::max(spec_.energy_check_window, 1)))
+      energy_window_.erase(energy_window_.begin());
+    const EnergySample* low = &energy_window_.front();
+    double scale = 0;
+    for (const auto& s : energy_window_) {
+      if (s.mechanical < low->mechanical) low = &s;
+      scale = std::max(scale, s.active);
+    }
+    const double gain = e.mechanical() - low->mechanical;
+    if (!(gain > spec_.max_energy_gain_fraction * scale) && std::isfinite(e.mechanical())) return;
+    size_t fast = 0;  // the fastest particle, to name one
+    double v2max = -1;
+    for (size_t p = 0; p < st_.size(); ++p) {
+      const double v2 = st_.vx[p] * st_.vx[p] + st_.vy[p] * st_.vy[p] + st_.vz[p] * st_.vz[p];
+      if (v2 > v2max) v2max = v2, fast = p;
+    }
+    std::ostringstream m;
+    m.precision(6);
+    m << "mechanical energy (kinetic + gravitational + contact) rose by " << gain << " J = "
+      << (scale > 0 ? gain / scale : 0.0) << " x the active energy " << scale << " J between step "
+      << low->step << " and step " << step_ << " with no source (stability.max_energy_gain_fraction = "
+      << spec_.max_energy_gain_fraction << ")";
+    if (st_.size() > 0)
+      m << "; fastest particle id " << st_.id[fast] << " at " << std::sqrt(v2max) << " m/s";
+    m << " -- the time step is too large for these contacts";
     throw RunError(m.str());
   }
 
@@ -641,43 +720,64 @@ class SimulationT final : public Simulation {
     const bool absolute = spec_.damping_kind == DampingKind::Absolute;
     const double beta = spec_.damping;
     const Vec3 g = spec_.gravity;
-    long bad = n;  // first particle with a non-finite result
-#pragma omp parallel for schedule(static) reduction(min : bad)
-    for (long p = 0; p < n; ++p) {
-      const double m = st_.mass[p], I = st_.inertia[p], r = st_.radius[p];
-      double F[3] = {m * g[0], m * g[1], m * g[2]}, T[3] = {0, 0, 0};
-      // Quasi-2D: forces lie in the plane and torques along z, so only those are summed.
-      constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
-      for (uint32_t k = P.start[p]; k < P.start[p + 1]; ++k) {
-        for (int e = f0; e < f1; ++e) F[e] += P.f[e][k];
-        for (int e = t0; e < 3; ++e) T[e] += r * P.c[e][k];
+    long bad_force = n, bad = n;  // first particle with a non-finite force / result
+#pragma omp parallel
+    {
+      // Pass 1: forces and torques. All are checked before any particle moves, so a
+      // non-finite force leaves the last completed step intact.
+#pragma omp for schedule(static) reduction(min : bad_force)
+      for (long p = 0; p < n; ++p) {
+        const double m = st_.mass[p], r = st_.radius[p];
+        double F[3] = {m * g[0], m * g[1], m * g[2]}, T[3] = {0, 0, 0};
+        // Quasi-2D: forces lie in the plane and torques along z, so only those are summed.
+        constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
+        for (uint32_t k = P.start[p]; k < P.start[p + 1]; ++k) {
+          for (int e = f0; e < f1; ++e) F[e] += P.f[e][k];
+          for (int e = t0; e < 3; ++e) T[e] += r * P.c[e][k];
+        }
+        for (uint32_t s = rev_start_[p]; s < rev_start_[p + 1]; ++s) {
+          const uint32_t k = rev_list_[s];
+          for (int e = f0; e < f1; ++e) F[e] -= P.f[e][k];
+          for (int e = t0; e < 3; ++e) T[e] += r * P.c[e][k];
+        }
+        for (uint32_t k = W.start[p]; k < W.start[p + 1]; ++k) {
+          for (int e = f0; e < f1; ++e) F[e] += W.f[e][k];
+          for (int e = t0; e < 3; ++e) T[e] += r * W.c[e][k];
+        }
+        if (Dim == 2) F[2] = 0, T[0] = 0, T[1] = 0;
+        st_.fx[p] = F[0], st_.fy[p] = F[1], st_.fz[p] = F[2];
+        st_.tx[p] = T[0], st_.ty[p] = T[1], st_.tz[p] = T[2];
+        if (!std::isfinite(F[0] + F[1] + F[2] + T[0] + T[1] + T[2])) bad_force = std::min(bad_force, p);
+      }  // implicit barrier: every thread sees the same bad_force
+      if (bad_force == n) {
+#pragma omp for schedule(static) reduction(min : bad)
+        for (long p = 0; p < n; ++p) {
+          const double m = st_.mass[p], I = st_.inertia[p];
+          const double F[3] = {st_.fx[p], st_.fy[p], st_.fz[p]};
+          const double T[3] = {st_.tx[p], st_.ty[p], st_.tz[p]};
+          const double ct = (absolute ? beta / m : beta) * 0.5 * dt;
+          const double cr = (absolute ? beta / I : beta) * 0.5 * dt;
+          double* v[3] = {&st_.vx[p], &st_.vy[p], &st_.vz[p]};
+          double* x[3] = {&st_.x[p], &st_.y[p], &st_.z[p]};
+          double* w[3] = {&st_.wx[p], &st_.wy[p], &st_.wz[p]};
+          for (int e = 0; e < Dim; ++e) {
+            *v[e] = (*v[e] * (1.0 - ct) + F[e] / m * dt) / (1.0 + ct);
+            *x[e] += *v[e] * dt;
+          }
+          for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e)
+            *w[e] = (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
+          if (!std::isfinite(*v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2])) bad = std::min(bad, p);
+        }
       }
-      for (uint32_t s = rev_start_[p]; s < rev_start_[p + 1]; ++s) {
-        const uint32_t k = rev_list_[s];
-        for (int e = f0; e < f1; ++e) F[e] -= P.f[e][k];
-        for (int e = t0; e < 3; ++e) T[e] += r * P.c[e][k];
-      }
-      for (uint32_t k = W.start[p]; k < W.start[p + 1]; ++k) {
-        for (int e = f0; e < f1; ++e) F[e] += W.f[e][k];
-        for (int e = t0; e < 3; ++e) T[e] += r * W.c[e][k];
-      }
-      if (Dim == 2) F[2] = 0, T[0] = 0, T[1] = 0;
-      st_.fx[p] = F[0], st_.fy[p] = F[1], st_.fz[p] = F[2];
-      st_.tx[p] = T[0], st_.ty[p] = T[1], st_.tz[p] = T[2];
-      const double ct = (absolute ? beta / m : beta) * 0.5 * dt;
-      const double cr = (absolute ? beta / I : beta) * 0.5 * dt;
-      double* v[3] = {&st_.vx[p], &st_.vy[p], &st_.vz[p]};
-      double* x[3] = {&st_.x[p], &st_.y[p], &st_.z[p]};
-      double* w[3] = {&st_.wx[p], &st_.wy[p], &st_.wz[p]};
-      for (int e = 0; e < Dim; ++e) {
-        *v[e] = (*v[e] * (1.0 - ct) + F[e] / m * dt) / (1.0 + ct);
-        *x[e] += *v[e] * dt;
-      }
-      for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e)
-        *w[e] = (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
-      if (!std::isfinite(*v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2])) bad = std::min(bad, p);
     }
-    if (bad < n) non_finite_error(bad);
+    if (bad_force < n) {
+      const std::string msg = non_finite_message(bad_force);
+      // The failed step's forces are not kept: no output may hold a non-finite value.
+      for (auto* f : {&st_.fx, &st_.fy, &st_.fz, &st_.tx, &st_.ty, &st_.tz})
+        std::fill(f->begin(), f->end(), 0.0);
+      throw RunError(msg);
+    }
+    if (bad < n) throw RunError(non_finite_message(bad));
   }
 
   void step_once() {
@@ -689,6 +789,30 @@ class SimulationT final : public Simulation {
     t0 = Clock::now();
     pc_.rotate_buffers();
     wc_.rotate_buffers();
+    try {
+      forces_and_motion(t0);
+    } catch (const RunError&) {
+      // Leave the state of the last completed step (particles untouched: the guards throw
+      // before integrating), with its contact lists, for the diagnostic checkpoint.
+      pc_.rotate_buffers();
+      wc_.rotate_buffers();
+      prev_valid_ = false;
+      cells_valid_ = false;
+      throw;
+    }
+    // This step's list is next step's "old" list, in today's store order.
+    prev_index_.resize(st_.size());
+    for (size_t k = 0; k < prev_index_.size(); ++k) prev_index_[k] = int64_t(k);
+    prev_valid_ = true;
+    ++step_;
+    time_ = static_cast<double>(step_) * dt_;
+    // Every interval steps, and right away when there is no baseline (start, after a reset).
+    if (spec_.max_energy_gain_fraction > 0 && spec_.energy_check_interval > 0 &&
+        (step_ % spec_.energy_check_interval == 0 || energy_window_.empty()))
+      check_energy();
+  }
+
+  void forces_and_motion(Clock::time_point t0) {
     if (!prev_valid_) {
       pc_.map.build(pc_.old_a, pc_.old_b, n_ids_);
       wc_.map.build(wc_.old_a, wc_.old_b, n_ids_);
@@ -714,12 +838,6 @@ class SimulationT final : public Simulation {
     t0 = Clock::now();
     gather_integrate();
     times_.gather_integrate += secs(t0);
-    // This step's list is next step's "old" list, in today's store order.
-    prev_index_.resize(st_.size());
-    for (size_t k = 0; k < prev_index_.size(); ++k) prev_index_[k] = int64_t(k);
-    prev_valid_ = true;
-    ++step_;
-    time_ = static_cast<double>(step_) * dt_;
   }
 
   SceneSpec spec_;
@@ -747,6 +865,11 @@ class SimulationT final : public Simulation {
   std::vector<uint32_t> rev_start_, rev_list_, rev_count_, rev_cursor_, rev_block_tot_;
   size_t active_pairs_ = 0, active_walls_ = 0;
   PhaseTimes times_;
+  struct EnergySample {
+    uint64_t step;
+    double mechanical, active;  // E, and kinetic + sum of |contact energy|
+  };
+  std::vector<EnergySample> energy_window_;  // the last energy_check_window checks
 };
 
 }  // namespace granaria

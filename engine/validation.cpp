@@ -746,14 +746,15 @@ void convergence(Rows& rows) {
       out[k][2] = r.t_contact;
     }
     const std::string c = std::string("convergence_") + law.normal + "+" + law.tangential;
-    // Known limitation, not gated: the tangential outcome converges at first order only (branch
-    // and stick/slip switches fall on whole steps: 0.1-1.6% between 0.2 and 0.1 dt_R), and so
-    // does the linear spring-dashpot (its damping force jumps to c|v_n| at first touch).
+    // Known limitation, not gated: the tangential outcome of Hertz + M&D (0.75%) and the no-slip
+    // spring (0.11-0.12%) converges at first order only between 0.2 and 0.1 dt_R, and so does
+    // the linear spring-dashpot (its damping force jumps to c|v_n| at first touch).
     const bool lsd = std::string(law.normal) == "linear_spring_dashpot";
     rows.push_back(near(c, "normal_restitution (dt/2 vs dt)", out[1][0], out[0][0], 1e-3));
     rows.back().gated = !lsd;
     rows.push_back(near(c, "tangential_restitution (dt/2 vs dt)", out[1][1], out[0][1], 1e-3));
-    rows.back().gated = false;
+    // JKR + Thornton meets it (1.3e-5) since the peeling axis fix; the others do not.
+    rows.back().gated = std::string(law.tangential) == "thornton_adhesive";
     rows.push_back(near(c, "contact_time_s (dt/2 vs dt)", out[1][2], out[0][2], 1e-3));
     rows.back().gated = !lsd;
   }

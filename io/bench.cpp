@@ -30,6 +30,10 @@ const std::map<std::string, SceneDef>& scenes() {
       {"quick", {"quick.toml", {}}},
       {"hard", {"hard.toml", {}}},
       {"hard-noslip", {"hard.toml", {"contact.tangential=\"mindlin_noslip\""}}},
+      {"hard-lsd", {"hard.toml", {"contact.normal=\"linear_spring_dashpot\"",
+                                  "contact.tangential=\"mindlin_noslip\""}}},
+      {"hard-frictionless", {"hard.toml", {"contact.tangential=\"none\""}}},
+      {"adhe-noslip", {"adhe.toml", {"contact.tangential=\"mindlin_noslip\""}}},
       {"soft", {"soft.toml", {}}},
       {"adhe", {"adhe.toml", {}}},
       {"hard3d", {"hard3d.toml", {}}},
@@ -41,6 +45,7 @@ struct Sample {
   double wall = 0, psps = 0;
   PhaseTimes phases;
   size_t particles = 0;
+  double contact_steps = 0;  // active pair + wall contacts summed over the steps
   std::string digest;
 };
 
@@ -61,6 +66,7 @@ Sample run_once(const RunConfig& rc, int threads, uint64_t steps, const std::str
   sim->run(steps, [&](const Simulation& cs) {
     auto& m = const_cast<Simulation&>(cs);
     particle_steps += m.particles().size();
+    s.contact_steps += double(m.pair_contact_count() + m.wall_contact_count());
     for (auto& r : recorders)
       if (!r->on_step(m)) return false;
     return true;
@@ -90,9 +96,9 @@ int run_bench(const BenchOptions& opt) {
   }
   const fs::path tmp = fs::temp_directory_path() / ("granaria_bench_" + std::to_string(::getpid()));
   std::string json_rows;
-  std::printf("%-12s %7s %7s %9s %14s %9s %8s %8s | %6s %6s %6s %6s %6s\n", "scene", "threads",
-              "steps", "particles", "p-steps/s", "ns/p-step", "speedup", "effic.", "sort%",
-              "detect", "forces", "integ%", "hooks%");
+  std::printf("%-17s %7s %7s %9s %14s %9s %8s %8s %10s | %6s %6s %6s %6s %6s\n", "scene", "threads",
+              "steps", "particles", "p-steps/s", "ns/p-step", "speedup", "effic.", "ns/contact",
+              "sort%", "detect", "forces", "integ%", "hooks%");
   for (const auto& name : opt.scenes) {
     const SceneDef& def = scenes().at(name);
     const RunConfig rc = load_config(dir / def.file, def.overrides);
@@ -116,10 +122,12 @@ int run_bench(const BenchOptions& opt) {
       const PhaseTimes& p = s.phases;
       const double tot = p.sort + p.detect + p.forces + p.gather_integrate + p.hooks;
       auto pct = [&](double x) { return tot > 0 ? 100.0 * x / tot : 0.0; };
-      std::printf("%-12s %7d %7llu %9zu %14.4g %9.1f %8.2f %8.2f | %6.1f %6.1f %6.1f %6.1f %6.1f\n",
+      // Forces phase (history remap + law) per active contact and step, thread-seconds.
+      const double ns_contact = s.contact_steps > 0 ? 1e9 * p.forces * t / s.contact_steps : 0.0;
+      std::printf("%-17s %7d %7llu %9zu %14.4g %9.1f %8.2f %8.2f %10.1f | %6.1f %6.1f %6.1f %6.1f %6.1f\n",
                   name.c_str(), t, (unsigned long long)opt.steps, s.particles, med, 1e9 / med,
-                  speedup, eff, pct(p.sort), pct(p.detect), pct(p.forces), pct(p.gather_integrate),
-                  pct(p.hooks));
+                  speedup, eff, ns_contact, pct(p.sort), pct(p.detect), pct(p.forces),
+                  pct(p.gather_integrate), pct(p.hooks));
       JsonObject ph;
       ph.num("sort_s", p.sort).num("detect_and_history_map_s", p.detect)
           .num("remap_and_forces_s", p.forces).num("gather_and_integrate_s", p.gather_integrate)
@@ -128,6 +136,7 @@ int run_bench(const BenchOptions& opt) {
       row.str("scene", name).integer("threads", t).integer("steps", int64_t(opt.steps))
           .integer("particles", int64_t(s.particles)).num("particle_steps_per_s", med)
           .num("ns_per_particle_step", 1e9 / med).num("speedup", speedup).num("efficiency", eff)
+          .num("ns_per_contact_forces", ns_contact)
           .raw("phases", ph.dump(6)).str("state_digest", s.digest);
       json_rows += (json_rows.empty() ? "" : ",\n") + row.dump(4);
     }
@@ -142,7 +151,8 @@ int run_bench(const BenchOptions& opt) {
     }
   }
   std::printf("phases: sort = cell sort + permutation; detect = history index + pair/wall detection "
-              "+ reverse index; forces = history remap + contact laws; integ = gather + integration\n");
+              "+ reverse index; forces = history remap + contact laws; integ = gather + integration; "
+              "ns/contact = forces phase x threads / active contact-steps\n");
   return 0;
 }
 

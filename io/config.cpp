@@ -287,6 +287,15 @@ RunConfig build(toml::table& root, const std::string& origin, const std::string&
   Tab stab = top.sub("stability");
   s.max_overlap_fraction = stab.num("max_overlap_fraction", 0.1);
   if (!(s.max_overlap_fraction > 0)) stab.fail("max_overlap_fraction", "must be > 0");
+  s.max_energy_gain_fraction = stab.num("max_energy_gain_fraction", 0.05);
+  if (!(s.max_energy_gain_fraction >= 0))
+    stab.fail("max_energy_gain_fraction", "must be >= 0 (0 disables the energy guard)");
+  const int64_t eci = stab.integer("energy_check_interval_steps", 100);
+  if (eci < 1) stab.fail("energy_check_interval_steps", "must be >= 1");
+  s.energy_check_interval = uint64_t(eci);
+  const int64_t ecw = stab.integer("energy_check_window", 10);
+  if (ecw < 2 || ecw > 10000) stab.fail("energy_check_window", "must be from 2 to 10000");
+  s.energy_check_window = int(ecw);
   stab.finish();
 
   Tab parts = top.sub("particles");

@@ -92,7 +92,7 @@ int main(int argc, char** argv) {
   auto* bench = app.add_subcommand("bench", "throughput and phase breakdown of named scenes");
   io::BenchOptions bopt;
   std::string bscenes = "quick", bthreads = "1,2";
-  bench->add_option("--scene", bscenes, "scenes, comma separated: quick, hard, hard-noslip, soft, adhe, hard3d");
+  bench->add_option("--scene", bscenes, "scenes, comma separated: quick, hard, hard-noslip, hard-lsd, hard-frictionless, soft, adhe, adhe-noslip, hard3d");
   bench->add_option("--threads", bthreads, "thread counts, comma separated (default 1,2)");
   bench->add_option("--steps", bopt.steps, "steps per run (default 2000)");
   bench->add_option("--repeat", bopt.repeat, "runs per point; the median is reported (default 3)");

@@ -9,6 +9,7 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <type_traits>
 
 #include "engine/errors.hpp"
 #include "engine/simulation.hpp"
@@ -85,6 +86,36 @@ RunOutcome run_simulation(const RunConfig& rc, const RunOptions& opt) {
   return drive(ctx);
 }
 
+// After a blow-up: the engine has left the last completed step (or, for the energy guard,
+// the step that showed the gain). Saved as DIR/blowup/checkpoints/ckpt_<step>.h5 -- outside
+// DIR/checkpoints, so `resume` never starts from it -- unless some value is not finite.
+static std::string write_diagnostic(RunContext& ctx, const Simulation& sim) {
+  bool finite = true;
+  sim.particles().for_each_field([&](std::string_view, const auto& v) {
+    using T = typename std::decay_t<decltype(v)>::value_type;
+    if constexpr (std::is_floating_point_v<T>)
+      for (T x : v) finite = finite && std::isfinite(x);
+  });
+  for (bool walls : {false, true})
+    for (const auto& c : sim.export_contacts(walls).columns)
+      for (double x : c.values) finite = finite && std::isfinite(x);
+  if (!finite) {
+    ctx.log->error("no diagnostic checkpoint: the state holds non-finite values");
+    return "";
+  }
+  try {
+    const std::string path =
+        write_checkpoint((fs::path(ctx.dir) / "blowup").string(), sim, ctx.rc, ctx.recorders, 1);
+    ctx.log->error("diagnostic checkpoint of step {} (state before the failing step): {}  "
+                   "(inspect with `granaria info`; not used by resume)",
+                   sim.step(), path);
+    return path;
+  } catch (const std::exception& e) {
+    ctx.log->error("diagnostic checkpoint not written: {}", e.what());
+    return "";
+  }
+}
+
 RunOutcome drive(RunContext& ctx) {
   const RunConfig& rc = ctx.rc;
   Simulation& sim = ctx.sim;
@@ -152,6 +183,7 @@ RunOutcome drive(RunContext& ctx) {
     log->error("{}", error);
     log->error("suggested dt: at most {:.3g} x the Rayleigh step (now {:.3g})",
                std::min(0.5, 0.5 * rc.dt_fraction), rc.dt_fraction);
+    out.diagnostic_checkpoint = write_diagnostic(ctx, sim);
   }
   // Always at the end of a run, unless it blew up (a non-physical state is no restart point).
   const std::string last_ckpt = out.exit_code != kBlowUp ? checkpoints.write_now(sim) : "";
@@ -188,6 +220,7 @@ RunOutcome drive(RunContext& ctx) {
   for (auto& r : ctx.recorders) r->on_finish(sim, j);
   j.str("state_digest", out.state_digest).str("exit_reason", out.exit_reason);
   if (!error.empty()) j.str("error", error);
+  if (!out.diagnostic_checkpoint.empty()) j.str("diagnostic_checkpoint", out.diagnostic_checkpoint);
   write_file_atomic((dir / "summary.json").string(), j.dump() + "\n");
   log->info("done: {} steps in {:.3f} s, {:.4g} particle-steps/s, exit_reason {}", out.steps,
             out.wall_s, out.particle_steps_per_s, out.exit_reason);

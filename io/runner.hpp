@@ -30,6 +30,7 @@ struct RunOutcome {
   uint64_t steps = 0;
   double wall_s = 0, particle_steps_per_s = 0;
   std::string out_dir;
+  std::string diagnostic_checkpoint;  // after a blow-up: the state it left (may be empty)
 };
 
 // Throws InputError for a bad output folder; a blow-up is reported in the outcome.

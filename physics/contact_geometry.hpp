@@ -15,6 +15,7 @@ struct ContactGeom {
   double vn = 0;       // (v_c . n): relative normal velocity of j w.r.t. i, < 0 approaching
   Vec3 vt;             // tangential relative velocity of j's contact point w.r.t. i's
   double dt = 0;       // time step (s)
+  bool planar = false; // quasi-2D: n and vt lie in the xy-plane (laws may use scalar forms)
 };
 
 // Output of a normal law, input of the tangential law.

@@ -50,6 +50,15 @@ struct ContactLaw {
     out.force = out.tang - nr.N * g.n;
     return out;
   }
+
+  // Potential energy stored in the contact (normal + tangential spring) at geometry g, with
+  // the history of the last force evaluation; read-only (J). For the engine's energy guard.
+  static double energy(const Params& p, const ContactGeom& g, const History& h) {
+    typename Normal::History hn = h.normal;
+    const NormalResult nr = Normal::compute(p.normal, g, hn);
+    if (!nr.active) return 0.0;
+    return Normal::energy(p.normal, g, nr) + Tangential::energy(p.tangential, nr, h.tangential);
+  }
 };
 
 }  // namespace granaria::physics

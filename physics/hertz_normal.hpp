@@ -34,6 +34,10 @@ struct HertzNormal {
     h.N_prev = r.N;
     return r;
   }
+  // Stored elastic energy int N dalpha = (8/15) E* sqrt(R*) alpha^(5/2) = (2/5) N alpha (J).
+  static double energy(const Params&, const ContactGeom& g, const NormalResult& r) {
+    return r.active ? 0.4 * r.N * g.overlap : 0.0;
+  }
 };
 
 }  // namespace granaria::physics

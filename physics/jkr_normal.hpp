@@ -124,6 +124,18 @@ struct JkrNormal {
     h.N_prev = r.N;
     return r;
   }
+  // Total (elastic + surface) energy along the JKR curve, U = int N dalpha from a = 0:
+  // U(a) = 8 E* a^5 / (15 R*^2) - (8/3) sqrt(pi gamma E*) a^(7/2) / R* + 2 pi gamma a^2
+  // (integrating N(a) dalpha/da of the pair in the header; U(a=0) = 0, U = -1.2 pi gamma a^2
+  // at alpha = 0, so the snap-in's release of surface energy is counted). gamma = 0: Hertz.
+  static double energy(const Params& p, const ContactGeom& g, const NormalResult& r) {
+    if (!r.active) return 0.0;
+    const double a = r.a, R = g.Rstar;
+    if (!(p.gamma > 0.0)) return 0.4 * r.N * g.overlap;
+    const double a2 = a * a;
+    return 8.0 * p.Estar * a2 * a2 * a / (15.0 * R * R) -
+           (8.0 / 3.0) * p.sqrt_pgE * a2 * a * std::sqrt(a) / R + 2.0 * M_PI * p.gamma * a2;
+  }
 };
 
 }  // namespace granaria::physics

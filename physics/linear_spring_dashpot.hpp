@@ -62,6 +62,10 @@ struct LinearSpringDashpot {
     h.N_prev = r.N;
     return r;
   }
+  // Energy stored in the spring, k alpha^2 / 2 (J); the dashpot stores none.
+  static double energy(const Params&, const ContactGeom& g, const NormalResult& r) {
+    return r.active ? 0.5 * r.kn * g.overlap * g.overlap : 0.0;
+  }
 };
 
 }  // namespace granaria::physics

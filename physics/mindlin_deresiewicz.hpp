@@ -18,10 +18,12 @@
 // rotated into the current tangent plane each step (magnitude preserved, Luding 2008 eq. 17).
 // The part of ddelta normal to e adds 8 G* a theta ddelta_perp elastically. Exact for collinear
 // loading (quasi-2D, in-plane oblique impacts), an approximation for non-collinear 3D paths.
+// Quasi-2D runs use md_step_planar: the same rules on signed components along the tangent line.
 #include <cmath>
 #include <cstdint>
 
 #include "physics/contact_geometry.hpp"
+#include "physics/fast_math.hpp"
 #include "physics/material.hpp"
 
 namespace granaria::physics {
@@ -57,6 +59,69 @@ inline Vec3 rotate_into_plane(const Vec3& v, const Vec3& n) {
   return m1 > 0.0 ? Vec3(w * (m0 / m1)) : Vec3::Zero();
 }
 
+// Quasi-2D form of rotate_into_plane: the tangent plane meets the xy-plane in the line of
+// t = (-n_y, n_x, 0), and v (in the xy-plane) maps to sign(v.t) |v| -- its signed component.
+inline double rotate_into_line(const Vec3& v, const Vec3& t) {
+  const double vt = v[0] * t[0] + v[1] * t[1];
+  if (vt == 0.0) return 0.0;
+  const double m0 = std::sqrt(v[0] * v[0] + v[1] * v[1]);
+  return vt > 0.0 ? m0 : -m0;
+}
+
+// The scalar M&D rules along the loading axis e for one step: Te = T.e at the start of the
+// step, dde = ddelta.e; updates branch, turning points and Masing transitions in h and
+// returns theta (1 on guard steps), which also scales the elastic part normal to e.
+inline double md_axis_step(double L, double kt0, double mdN, double dN, double dd_norm,
+                           double dde, double& Te, MdState& h) {
+  const double s = h.sign;
+  // Branch from the direction of the increment relative to s. Done also on guard steps, so a
+  // reversal during a normal-dominated step stores its true turning point (else T* would be
+  // taken later, at a dt-dependent point past the reversal).
+  const double sd = s * dde;
+  if (h.branch == 0 && sd < 0.0) {
+    h.branch = 1, h.Tstar = Te;
+  } else if (h.branch == 1 && sd > 0.0) {
+    h.branch = 2, h.Tstar2 = Te;
+  } else if (h.branch == 2 && sd < 0.0) {
+    h.branch = 1, h.Tstar = Te;  // two stored points only: nested loops lose memory
+  }
+  double th = 1.0;
+  if (dN > 0.0 && kt0 * dd_norm < mdN) {
+    // Guard: the normal increment dominates, nothing slips.
+    Te += kt0 * dde;
+  } else {
+    double th3;
+    if (h.branch == 0)
+      th3 = 1.0 - (s * Te + mdN) / L;
+    else if (h.branch == 1)
+      th3 = 1.0 - (s * (h.Tstar - Te) + 2.0 * mdN) / (2.0 * L);
+    else
+      th3 = 1.0 - (s * (Te - h.Tstar2) + 2.0 * mdN) / (2.0 * L);
+    th3 = th3 < 0.0 ? 0.0 : (th3 > 1.0 ? 1.0 : th3);
+    th = cbrt_nonneg(th3);
+    // Stage 1 (normal increment at fixed stick radius): s (-1)^k mu dN (1 - theta).
+    Te += (h.branch == 1 ? -s : s) * mdN * (1.0 - th);
+    // Stage 2 (Cattaneo increment at the new N): dT/ddelta = 8 G* a (1 - w/C)^(1/3) along the
+    // branch (C = mu N loading, 2 mu N un/reloading), integrated exactly over the step:
+    // u^(2/3) falls by (2/3) 8 G* a |ddelta| / C. For small steps this is 8 G* a theta ddelta
+    // (the rule above); exact integration removes the explicit-theta error near sliding.
+    const double C = h.branch == 0 ? L : 2.0 * L;
+    const double x = th * th - (2.0 / 3.0) * kt0 * std::abs(dde) / C;
+    const double u1 = x > 0.0 ? x * std::sqrt(x) : 0.0;
+    Te += (dde > 0.0 ? 1.0 : (dde < 0.0 ? -1.0 : 0.0)) * C * (th3 - u1);
+  }
+  // Turning points move with the slip limit (§2.2, stage-1 argument).
+  h.Tstar += s * mdN;
+  h.Tstar2 -= s * mdN;
+  // Masing transitions.
+  if (h.branch == 2 && s * Te >= s * h.Tstar) {
+    h.branch = 0;
+  } else if (h.branch == 1 && s * Te <= -s * h.Tstar) {
+    h.branch = 0, h.sign = -h.sign;
+  }
+  return th;
+}
+
 // One step of the M&D rules. N, dN: the normal load entering the rules (N + 2 Nc after peeling
 // in Thornton's adhesive model), a: the contact radius that goes with it. Returns T on i.
 inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, const Vec3& n,
@@ -74,60 +139,13 @@ inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, cons
     h.e = dd_norm > 0.0 ? Vec3(ddelta / dd_norm) : Vec3(h.T.normalized());
     h.sign = 1, h.branch = 0, h.Tstar = h.Tstar2 = 0.0;
   }
-  const double s = h.sign;
   double Te = h.T.dot(h.e);
   Vec3 Tp = h.T - Te * h.e;
   const double dde = ddelta.dot(h.e);
   const Vec3 ddp = ddelta - dde * h.e;
   const double kt0 = 8.0 * Gstar * a;
-  const double mdN = mu * dN;
-
-  // Branch from the direction of the increment relative to s. Done also on guard steps, so a
-  // reversal during a normal-dominated step stores its true turning point (else T* would be
-  // taken later, at a dt-dependent point past the reversal).
-  const double sd = s * dde;
-  if (h.branch == 0 && sd < 0.0) {
-    h.branch = 1, h.Tstar = Te;
-  } else if (h.branch == 1 && sd > 0.0) {
-    h.branch = 2, h.Tstar2 = Te;
-  } else if (h.branch == 2 && sd < 0.0) {
-    h.branch = 1, h.Tstar = Te;  // two stored points only: nested loops lose memory
-  }
-  if (dN > 0.0 && kt0 * dd_norm < mdN) {
-    // Guard: the normal increment dominates, nothing slips.
-    Te += kt0 * dde;
-    Tp += kt0 * ddp;
-  } else {
-    double th3;
-    if (h.branch == 0)
-      th3 = 1.0 - (s * Te + mdN) / L;
-    else if (h.branch == 1)
-      th3 = 1.0 - (s * (h.Tstar - Te) + 2.0 * mdN) / (2.0 * L);
-    else
-      th3 = 1.0 - (s * (Te - h.Tstar2) + 2.0 * mdN) / (2.0 * L);
-    th3 = th3 < 0.0 ? 0.0 : (th3 > 1.0 ? 1.0 : th3);
-    const double th = std::cbrt(th3);
-    // Stage 1 (normal increment at fixed stick radius): s (-1)^k mu dN (1 - theta).
-    Te += (h.branch == 1 ? -s : s) * mdN * (1.0 - th);
-    // Stage 2 (Cattaneo increment at the new N): dT/ddelta = 8 G* a (1 - w/C)^(1/3) along the
-    // branch (C = mu N loading, 2 mu N un/reloading), integrated exactly over the step:
-    // u^(2/3) falls by (2/3) 8 G* a |ddelta| / C. For small steps this is 8 G* a theta ddelta
-    // (the rule above); exact integration removes the explicit-theta error near sliding.
-    const double C = h.branch == 0 ? L : 2.0 * L;
-    const double x = th * th - (2.0 / 3.0) * kt0 * std::abs(dde) / C;
-    const double u1 = x > 0.0 ? x * std::sqrt(x) : 0.0;
-    Te += (dde > 0.0 ? 1.0 : (dde < 0.0 ? -1.0 : 0.0)) * C * (th3 - u1);
-    Tp += kt0 * th * ddp;
-  }
-  // Turning points move with the slip limit (§2.2, stage-1 argument).
-  h.Tstar += s * mdN;
-  h.Tstar2 -= s * mdN;
-  // Masing transitions.
-  if (h.branch == 2 && s * Te >= s * h.Tstar) {
-    h.branch = 0;
-  } else if (h.branch == 1 && s * Te <= -s * h.Tstar) {
-    h.branch = 0, h.sign = -h.sign;
-  }
+  const double th = md_axis_step(L, kt0, mu * dN, dN, dd_norm, dde, Te, h);
+  Tp += kt0 * th * ddp;
   Vec3 T = Te * h.e + Tp;
   const double Tm = T.norm();
   if (Tm >= L) {
@@ -138,6 +156,48 @@ inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, cons
   }
   h.T = T;
   return T;
+}
+
+// Quasi-2D md_step (n, ddelta, T, e in the xy-plane): the same rules with every vector reduced
+// to its signed component along t = (-n_y, n_x, 0); nothing lies normal to e.
+inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double a, const Vec3& n,
+                           const Vec3& ddelta, MdState& h) {
+  const double L = mu * N;
+  if (!(L > 0.0) || !(a > 0.0)) {
+    h = MdState{};
+    return Vec3::Zero();
+  }
+  const Vec3 t(-n[1], n[0], 0.0);
+  const double Tt = rotate_into_line(h.T, t);
+  const double et = h.e[0] * t[0] + h.e[1] * t[1];
+  double es = et > 0.0 ? 1.0 : (et < 0.0 ? -1.0 : 0.0);  // 0 before the first displacement
+  const double dd = ddelta[0] * t[0] + ddelta[1] * t[1];
+  if (es == 0.0) {
+    if (dd == 0.0 && Tt == 0.0) {
+      h.T = Vec3::Zero();
+      return h.T;
+    }
+    es = (dd != 0.0 ? dd : Tt) > 0.0 ? 1.0 : -1.0;
+    h.sign = 1, h.branch = 0, h.Tstar = h.Tstar2 = 0.0;
+  }
+  double Te = Tt * es;
+  const double dde = dd * es;
+  md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, std::abs(dd), dde, Te, h);
+  if (std::abs(Te) >= L) {  // gross sliding, as in md_step
+    if (Te < 0.0) es = -es;
+    Te = L;
+    h.sign = 1, h.branch = 0, h.Tstar = h.Tstar2 = 0.0;
+  }
+  h.e = es * t;
+  h.T = (Te * es) * t;
+  return h.T;
+}
+
+// md_step for the engine's dimension (planar: quasi-2D).
+inline Vec3 md_step_for(bool planar, double Gstar, double mu, double N, double dN, double a,
+                        const Vec3& n, const Vec3& ddelta, MdState& h) {
+  return planar ? md_step_planar(Gstar, mu, N, dN, a, n, ddelta, h)
+                : md_step(Gstar, mu, N, dN, a, n, ddelta, h);
 }
 
 struct MindlinDeresiewicz {
@@ -153,7 +213,12 @@ struct MindlinDeresiewicz {
   // Returns the tangential force on i (friction drags i along with j: ddelta = vt dt).
   static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr,
                       History& h) {
-    return md_step(p.Gstar, p.mu, nr.N, nr.dN, nr.a, g.n, g.vt * g.dt, h.md);
+    return md_step_for(g.planar, p.Gstar, p.mu, nr.N, nr.dN, nr.a, g.n, g.vt * g.dt, h.md);
+  }
+  // |T|^2 / (2 k_t) with the initial stiffness k_t = 8 G* a: a lower bound of the M&D spring's
+  // energy (micro-slip softens it), good enough for the energy guard (J).
+  static double energy(const Params& p, const NormalResult& nr, const History& h) {
+    return nr.a > 0.0 ? h.md.T.squaredNorm() / (16.0 * p.Gstar * nr.a) : 0.0;
   }
 };
 

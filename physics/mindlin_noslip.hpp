@@ -9,6 +9,7 @@
 
 #include "physics/contact_geometry.hpp"
 #include "physics/material.hpp"
+#include "physics/mindlin_deresiewicz.hpp"  // rotate_into_line
 
 namespace granaria::physics {
 
@@ -34,8 +35,10 @@ struct MindlinNoSlip {
                       History& h) {
     Vec3 T = h.T;
     // Rotate the stored force into the current tangent plane, magnitude preserved.
-    const double Tmag = T.norm();
-    if (Tmag > 0.0) {
+    if (g.planar) {
+      const Vec3 t(-g.n[1], g.n[0], 0.0);
+      T = rotate_into_line(T, t) * t;
+    } else if (const double Tmag = T.norm(); Tmag > 0.0) {
       T -= T.dot(g.n) * g.n;
       const double m = T.norm();
       T = (m > 0.0) ? Vec3(T * (Tmag / m)) : Vec3::Zero();
@@ -51,6 +54,10 @@ struct MindlinNoSlip {
     h.a_prev = nr.a;
     return T;
   }
+  // Energy of the tangential spring, |T|^2 / (2 k_t), k_t = 8 G* a (J).
+  static double energy(const Params& p, const NormalResult& nr, const History& h) {
+    return nr.a > 0.0 ? h.T.squaredNorm() / (16.0 * p.Gstar * nr.a) : 0.0;
+  }
 };
 
 // Frictionless: no tangential force, no history.
@@ -65,6 +72,7 @@ struct NoTangential {
   static Vec3 compute(const Params&, const ContactGeom&, const NormalResult&, History&) {
     return Vec3::Zero();
   }
+  static double energy(const Params&, const NormalResult&, const History&) { return 0.0; }
 };
 
 }  // namespace granaria::physics

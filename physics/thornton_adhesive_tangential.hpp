@@ -54,7 +54,9 @@ struct ThorntonAdhesiveTangential {
     const Vec3 dd = g.vt * g.dt;
     const double Neff = nr.N + 2.0 * nr.Nc;
     if (h.peeled == 0) {
-      Vec3 T = rotate_into_plane(h.md.T, g.n);
+      Vec3 T = g.planar ? Vec3(rotate_into_line(h.md.T, Vec3(-g.n[1], g.n[0], 0.0)) *
+                               Vec3(-g.n[1], g.n[0], 0.0))
+                         : rotate_into_plane(h.md.T, g.n);
       if (h.a_prev > 0.0 && nr.a < h.a_prev) T *= nr.a / h.a_prev;
       T += (8.0 * p.Gstar * nr.a) * dd;
       h.a_prev = nr.a;
@@ -66,14 +68,18 @@ struct ThorntonAdhesiveTangential {
       // Peeling complete: start M&D virgin loading along T, capped at mu (N + 2 Nc).
       h.peeled = 1;
       const double L = p.mu * Neff;
-      if (Tm > L) T *= (L > 0.0 ? L / Tm : 0.0);
       h.md = MdState{};
+      h.md.e = T / Tm;  // unit loading axis, taken before the cap
+      if (Tm > L) T *= (L > 0.0 ? L / Tm : 0.0);
       h.md.T = T;
-      h.md.e = T / Tm;
       return T;
     }
-    const double aeff = std::cbrt(3.0 * g.Rstar * Neff / (4.0 * p.Estar));
-    return md_step(p.Gstar, p.mu, Neff, nr.dN, aeff, g.n, dd, h.md);
+    const double aeff = cbrt_nonneg(3.0 * g.Rstar * Neff / (4.0 * p.Estar));
+    return md_step_for(g.planar, p.Gstar, p.mu, Neff, nr.dN, aeff, g.n, dd, h.md);
+  }
+  // |T|^2 / (2 k_t), k_t = 8 G* a with the JKR radius (J).
+  static double energy(const Params& p, const NormalResult& nr, const History& h) {
+    return nr.a > 0.0 ? h.md.T.squaredNorm() / (16.0 * p.Gstar * nr.a) : 0.0;
   }
 };
 

@@ -91,5 +91,16 @@ TEST(Cli, TimeStepFarAboveRayleighEndsInBlowUpErrorWithoutNaN) {
   EXPECT_EQ(json_string(s, "exit_reason"), "blow_up");
   EXPECT_EQ(s.find("nan"), std::string::npos);
   EXPECT_EQ(s.find("inf\""), std::string::npos);
+  // The diagnostic checkpoint: the last completed step, verified, finite, away from the
+  // checkpoints resume uses, and named in the summary.
+  const std::string diag = json_string(s, "diagnostic_checkpoint");
+  ASSERT_FALSE(diag.empty()) << s;
+  EXPECT_NE(diag.find("/blowup/checkpoints/ckpt_"), std::string::npos) << diag;
+  EXPECT_TRUE(fs::exists(diag));
+  EXPECT_EQ(sh(bin + " info " + diag + " > " + (d / "info.txt").string()), 0);
+  const std::string info = read(d / "info.txt");
+  EXPECT_EQ(info.find("nan"), std::string::npos) << info;
+  EXPECT_FALSE(fs::exists(d / "checkpoints") && !fs::is_empty(d / "checkpoints"));
+  EXPECT_NE(read(d / "run.log").find("diagnostic checkpoint of step"), std::string::npos);
   fs::remove_all(d);
 }

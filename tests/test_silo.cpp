@@ -24,6 +24,9 @@ namespace {
 
 // A reduced silo: B = 0.01 m, Table 2 diameters in reduced counts, SOFT material (largest
 // step), floor at y = 0.
+// The wide orifice leaves 0.1 mm ledges, less than the smallest radius (0.156 mm), so no sphere
+// can rest on them and a discharge ends empty (with 0.5 mm ledges one sphere could stay: seen).
+constexpr double kWide = 0.0098;
 std::string silo_config(double orifice, const std::string& particles_block,
                         const std::string& sections, int64_t steps, double damping) {
   std::ostringstream o;
@@ -135,7 +138,7 @@ const fs::path& packing() {
   static fs::path p;
   if (p.empty()) {
     const fs::path dir = fs::temp_directory_path() / "granaria_test_silo_fill";
-    const auto out = run(silo_config(0.009, kFill, kSettle, 40000, 2000.0), dir.string());
+    const auto out = run(silo_config(kWide, kFill, kSettle, 40000, 2000.0), dir.string());
     EXPECT_EQ(out.exit_reason, "settled");
     p = dir / "packing.h5";
   }
@@ -175,7 +178,7 @@ TEST(Silo, FillSettlesAndKeepsContactHistory) {
 
 TEST(Silo, WideOrificeDischargesEverythingExactly) {
   const fs::path dir = fs::temp_directory_path() / "granaria_test_silo_wide";
-  const auto out = run(silo_config(0.009, packing_block(packing().string()), kDischargeWide,
+  const auto out = run(silo_config(kWide, packing_block(packing().string()), kDischargeWide,
                                    400000, 0.0),
                        dir.string());
   ASSERT_EQ(out.exit_reason, "empty");
@@ -276,7 +279,7 @@ TEST(Silo, ResumedDischargeRecordsTheSame) {
   const fs::path base = fs::temp_directory_path() / "granaria_test_silo_resume";
   fs::remove_all(base);
   fs::create_directories(base);
-  const std::string text = silo_config(0.009, packing_block(packing().string()), kDischargeWide,
+  const std::string text = silo_config(kWide, packing_block(packing().string()), kDischargeWide,
                                        400000, 0.0);
   std::ofstream(base / "wide.toml") << text;
   const auto straight = run(text, (base / "straight").string());

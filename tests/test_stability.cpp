@@ -117,6 +117,8 @@ struct ImpactCase {
   double vt = 0.0;       // relative tangential speed (m/s), along y: oblique impact
   double dt_fraction = 0.1;
   double gamma = 0.0;    // surface energy (jkr)
+  double energy_guard = 0.05;  // stability.max_energy_gain_fraction (0: off)
+  uint64_t min_steps = 0;      // keep flying apart until this step (the guard checks every 100)
 };
 struct ImpactResult {
   bool blew_up = false;
@@ -149,6 +151,7 @@ ImpactResult head_on(const ImpactCase& c) {
   s.materials = {m};
   s.normal_law = c.law.normal;
   s.tangential_law = c.law.tangential;
+  s.max_energy_gain_fraction = c.energy_guard;
   const double R1 = c.R, R2 = c.R * c.ratio, Rmin = std::min(R1, R2), Rmax = std::max(R1, R2);
   const double m1 = sphere_mass(m, R1), m2 = sphere_mass(m, R2);
   const double mstar = m1 * m2 / (m1 + m2), Rstar = R1 * R2 / (R1 + R2);
@@ -168,7 +171,7 @@ ImpactResult head_on(const ImpactCase& c) {
   const Vec3 v1(c.v * w1, c.vt * w1, 0), v2(c.v * w2, c.vt * w2, 0);
   s.particles.push_back({Vec3(-R1 - gap / 2, 0, 0), v1, Vec3::Zero(), R1, 0, 0});
   s.particles.push_back({Vec3(R2 + gap / 2, 0, 0), v2, Vec3::Zero(), R2, 0, 0});
-  const double L = 6 * Rmax;
+  const double L = 6 * Rmax + 2.0 * (c.v + std::abs(c.vt)) * s.dt * double(c.min_steps);
   s.lo = Vec3(-L, -L, -L), s.hi = Vec3(L, L, L);
   out.ke0 = 0.5 * m1 * v1.squaredNorm() + 0.5 * m2 * v2.squaredNorm();
   auto sim = make_simulation(s);
@@ -186,7 +189,7 @@ ImpactResult head_on(const ImpactCase& c) {
         const double d = dx.norm() - R1 - R2;
         if (d > 0 && (!c.law.adhesive() || d > 0.1 * alpha)) {
           out.separated = true;
-          break;
+          if (sim->step() >= c.min_steps) break;
         }
       }
     }
@@ -450,6 +453,32 @@ TEST(Stability, TimeStepSweepImpactIsEnergyConsistentUpToRayleigh) {
         EXPECT_TRUE(impact_ok(c, r));
       }
     }
+}
+
+// The energy guard: a SOFT 1 m/s impact of the smallest spheres at 1.5 dt_R gains energy (the
+// contact lasts ~2.9 dt_R, docs/stability.md); with the guard off it ends normally with the gain,
+// with the default guard (5%) it ends in RunError naming the energy. At 0.1 dt_R it is silent.
+TEST(Stability, EnergyGuardStopsAnImpactThatGainsEnergyAndIsSilentOtherwise) {
+  int shown = 0;
+  for (const Law& law : kLaws) {
+    ImpactCase c;
+    c.mat = kSoft, c.law = law;
+    c.R = 0.5 * kTable2Diam[4], c.v = 1.0, c.dt_fraction = 1.5;
+    c.energy_guard = 0.0, c.min_steps = 250;
+    const ImpactResult off = head_on(c);
+    if (off.blew_up) continue;  // the overlap guard got there first: nothing to show here
+    ASSERT_TRUE(off.separated) << law.name();
+    EXPECT_GT(off.ke1 / off.ke0, 1.05) << law.name() << ": the premise (an energy gain) fails";
+    ++shown;
+    c.energy_guard = 0.05;
+    const ImpactResult on = head_on(c);
+    EXPECT_TRUE(on.blew_up) << law.name();
+    EXPECT_NE(on.error.find("mechanical energy"), std::string::npos) << on.error;
+    c.dt_fraction = 0.1;
+    const ImpactResult fine = head_on(c);
+    EXPECT_FALSE(fine.blew_up) << law.name() << ": " << fine.error;
+  }
+  EXPECT_GE(shown, 5);  // observed: all six laws gain energy without tripping the overlap guard
 }
 
 // ---- packings ----------------------------------------------------------------------------------
