@@ -106,7 +106,7 @@ static std::string write_diagnostic(RunContext& ctx, const Simulation& sim) {
   try {
     const std::string path =
         write_checkpoint((fs::path(ctx.dir) / "blowup").string(), sim, ctx.rc, ctx.recorders, 1);
-    ctx.log->error("diagnostic checkpoint of step {} (state before the failing step): {}  "
+    ctx.log->error("diagnostic checkpoint of step {} (the last completed step): {}  "
                    "(inspect with `granaria info`; not used by resume)",
                    sim.step(), path);
     return path;
