@@ -541,29 +541,49 @@ class SimulationT final : public Simulation {
       const int64_t old = prev_valid_ ? find_old(C, p, q, a, b) : C.map.find(a, b);
       History& h = C.hist[k];
       h = old >= 0 ? C.old_hist[old] : History{};
-      const Vec3 xi(st_.x[i], st_.y[i], st_.z[i]), xj(st_.x[j], st_.y[j], st_.z[j]);
-      const Vec3 d = xj - xi;
-      const double dist = d.norm();
       const double ri = st_.radius[i], rj = st_.radius[j];
       physics::ContactGeom g;
-      g.n = d / dist;
+      double dist;
+      if constexpr (Dim == 2) {
+        // In-plane scalars: the same values, bit for bit, as the 3-vector form below (every
+        // z term is an exact zero), without the z work.
+        const double dx = st_.x[j] - st_.x[i], dy = st_.y[j] - st_.y[i];
+        dist = std::sqrt(dx * dx + dy * dy);
+        const double nx = dx / dist, ny = dy / dist;
+        g.n = Vec3(nx, ny, 0.0);
+        const double W = ri * st_.wz[i] + rj * st_.wz[j];  // (ri wi + rj wj) x n = W (-ny, nx)
+        const double vcx = (st_.vx[j] - st_.vx[i]) + W * ny;
+        const double vcy = (st_.vy[j] - st_.vy[i]) - W * nx;
+        g.vn = vcx * nx + vcy * ny;
+        g.vt = Vec3(vcx - g.vn * nx, vcy - g.vn * ny, 0.0);
+      } else {
+        const Vec3 xi(st_.x[i], st_.y[i], st_.z[i]), xj(st_.x[j], st_.y[j], st_.z[j]);
+        const Vec3 d = xj - xi;
+        dist = d.norm();
+        g.n = d / dist;
+        const Vec3 vi(st_.vx[i], st_.vy[i], st_.vz[i]), vj(st_.vx[j], st_.vy[j], st_.vz[j]);
+        const Vec3 wi(st_.wx[i], st_.wy[i], st_.wz[i]), wj(st_.wx[j], st_.wy[j], st_.wz[j]);
+        const Vec3 vc = (vj - vi) - (ri * wi + rj * wj).cross(g.n);
+        g.vn = vc.dot(g.n);
+        g.vt = vc - g.vn * g.n;
+      }
       g.overlap = ri + rj - dist;
       g.Rstar = ri * rj / (ri + rj);
       g.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
-      const Vec3 vi(st_.vx[i], st_.vy[i], st_.vz[i]), vj(st_.vx[j], st_.vy[j], st_.vz[j]);
-      const Vec3 wi(st_.wx[i], st_.wy[i], st_.wz[i]), wj(st_.wx[j], st_.wy[j], st_.wz[j]);
-      const Vec3 vc = (vj - vi) - (ri * wi + rj * wj).cross(g.n);
-      g.vn = vc.dot(g.n);
-      g.vt = vc - g.vn * g.n;
       g.dt = dt;
       g.planar = Dim == 2;
       const physics::ContactForce r =
           Law::compute(pp_params_[st_.material[i] * nm + st_.material[j]], g, h);
       active += r.active;
       worst = std::max(worst, g.overlap / std::min(ri, rj));
-      const Vec3 cvec = g.n.cross(r.tang);  // same for both orientations
-      const double s = flip ? -1.0 : 1.0;   // stored force acts on p
-      for (int e = 0; e < 3; ++e) C.f[e][k] = s * r.force[e], C.c[e][k] = cvec[e];
+      const double s = flip ? -1.0 : 1.0;  // stored force acts on p
+      if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
+        C.f[0][k] = s * r.force[0], C.f[1][k] = s * r.force[1];
+        C.c[2][k] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
+      } else {
+        const Vec3 cvec = g.n.cross(r.tang);  // same for both orientations
+        for (int e = 0; e < 3; ++e) C.f[e][k] = s * r.force[e], C.c[e][k] = cvec[e];
+      }
     }
   }
 
