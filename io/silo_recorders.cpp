@@ -592,9 +592,11 @@ class DischargeRecorder final : public Recorder {
         const long b = std::clamp<long>(long((P.x[k] - x0) / G_.width * nb), 0, nb - 1);
         s[size_t(b)] += P.vy[k], ++c[size_t(b)];
       }
-      for (int b = 0; b < nb; ++b)
-        p << h << ',' << x0 + (b + 0.5) * G_.width / nb << ','
-          << (c[size_t(b)] ? s[size_t(b)] / c[size_t(b)] : kNaN) << ',' << c[size_t(b)] << '\n';
+      for (int b = 0; b < nb; ++b) {  // an empty bin has no mean: the field stays empty
+        p << h << ',' << x0 + (b + 0.5) * G_.width / nb << ',';
+        if (c[size_t(b)]) p << s[size_t(b)] / c[size_t(b)];
+        p << ',' << c[size_t(b)] << '\n';
+      }
     }
     write_file_atomic((fs::path(dir_) / ("profiles_" + tag + ".csv")).string(), p.str());
   }

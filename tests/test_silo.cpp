@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <regex>
 #include <set>
 #include <sstream>
 #include <string>
@@ -224,6 +225,15 @@ TEST(Silo, WideOrificeDischargesEverythingExactly) {
   EXPECT_TRUE(fs::exists(dir / "snapshot_24.csv"));
   EXPECT_TRUE(fs::exists(dir / "profiles_24.csv"));
   EXPECT_TRUE(fs::exists(dir / "snapshot_50.csv"));
+  // No output holds NaN or Inf (issue 5): an empty profile bin leaves its mean empty.
+  const std::regex bad("(^|[,: \\[])-?(nan|inf)", std::regex::icase);
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const auto ext = e.path().extension();
+    if (ext != ".csv" && ext != ".json") continue;
+    std::ifstream in(e.path());
+    for (std::string line; std::getline(in, line);)
+      EXPECT_FALSE(std::regex_search(line, bad)) << e.path() << ": " << line;
+  }
 
   // Snapshots: h5py opens each file, the XDMF parses and its DataItems exist with the shapes
   // they state.
