@@ -39,7 +39,11 @@ struct LinearSpringDashpot {
   };
   struct History {
     double N_prev = 0;
-    template <class V> void visit(V&& v) { v("normal_force_prev", N_prev, "N"); }
+    double k = 0;  // k_n of this pair (N/m), set at first touch: constant, and a pow() to compute
+    template <class V> void visit(V&& v) {
+      v("normal_force_prev", N_prev, "N");
+      v("lsd_stiffness", k, "N/m");
+    }
   };
   static double detection_range(const Params&, double) { return 0.0; }
 
@@ -53,7 +57,8 @@ struct LinearSpringDashpot {
     NormalResult r;
     if (g.overlap <= 0.0) return r;
     r.active = true;
-    const double k = stiffness(p, g.Rstar, g.mstar);
+    if (h.k == 0.0) h.k = stiffness(p, g.Rstar, g.mstar);
+    const double k = h.k;
     const double c = 2.0 * p.zeta * std::sqrt(k * g.mstar);
     r.N = k * g.overlap - c * g.vn;
     r.a = std::sqrt(g.Rstar * g.overlap);
