@@ -393,10 +393,11 @@ class SimulationT final : public Simulation {
     {
       const int t = omp_get_thread_num();
       const long b = n * t / nt, e = n * (t + 1) / nt;
-      auto& lp = pc_.tl_p[t];
-      auto& lq = pc_.tl_q[t];
-      auto& wp = wc_.tl_p[t];
-      auto& wq = wc_.tl_q[t];
+      // The append buffers are moved onto this thread's stack for the loop: the vector objects
+      // in tl_p/tl_q sit side by side, and every push_back writes the end pointer, so two
+      // threads appending through them share (and bounce) one cache line.
+      std::vector<uint32_t> lp, lq, wp, wq;
+      lp.swap(pc_.tl_p[t]), lq.swap(pc_.tl_q[t]), wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
       lp.clear(), lq.clear(), wp.clear(), wq.clear();
       for (long p = b; p < e; ++p) {
         const double xp = X[p], yp = Y[p], zp = Z[p], rp = Rad[p] + range;
@@ -440,6 +441,7 @@ class SimulationT final : public Simulation {
         }
         wc_.start[p + 1] = wcnt;
       }
+      lp.swap(pc_.tl_p[t]), lq.swap(pc_.tl_q[t]), wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
 #pragma omp barrier
       concat(pc_, n, t, nt, off_p_);
       concat(wc_, n, t, nt, off_w_);
