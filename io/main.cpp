@@ -57,11 +57,16 @@ int cmd_validate(const std::string& json_path) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  // libgomp's default waiting (spin, then sleep on a futex) costs ~100 us per barrier on
-  // this VM kind: 2 threads ran 14x slower than 1 on the quick scene. The policy is read when
-  // the runtime loads, so set it and re-execute once, unless the user chose one.
-  if (!std::getenv("OMP_WAIT_POLICY")) {
+  // OpenMP waiting (docs/performance.md): a thread that sleeps at a barrier costs a futex wake
+  // (~50-100 us on this VM kind; OMP_WAIT_POLICY=passive ran the 5000-sphere silo 3x and the
+  // quick scene 20x slower at 2 threads), one that spins forever starves a partner another
+  // process has descheduled (two concurrent 2-thread runs: 13x slower). Spinning for 3e6
+  // iterations (a few ms) and then sleeping measured as fast as pure spinning when the cores
+  // are free and 3x faster than it when two runs share them. Read when the runtime loads, so
+  // set and re-execute once, unless the user chose either variable.
+  if (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("GOMP_SPINCOUNT")) {
     setenv("OMP_WAIT_POLICY", "active", 1);
+    setenv("GOMP_SPINCOUNT", "3000000", 1);
     execv("/proc/self/exe", argv);  // returns only on failure: carry on with the default
   }
   CLI::App app{"Granaria: DEM engine for granular flow (Thornton contact models)"};

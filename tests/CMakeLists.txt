@@ -6,4 +6,4 @@ target_compile_definitions(granaria_tests PRIVATE
   GRANARIA_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   GRANARIA_BINARY="$<TARGET_FILE:granaria>")
 add_dependencies(granaria_tests granaria)
-gtest_discover_tests(granaria_tests DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=active")
+gtest_discover_tests(granaria_tests DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=active;GOMP_SPINCOUNT=3000000")
