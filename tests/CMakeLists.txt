@@ -7,3 +7,10 @@ target_compile_definitions(granaria_tests PRIVATE
   GRANARIA_BINARY="$<TARGET_FILE:granaria>")
 add_dependencies(granaria_tests granaria)
 gtest_discover_tests(granaria_tests DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=active;GOMP_SPINCOUNT=3000000")
+
+# Google Benchmark microbenchmarks of the kernels (not run by ctest): build/granaria_microbench
+find_package(benchmark REQUIRED)
+add_executable(granaria_microbench ${CMAKE_CURRENT_SOURCE_DIR}/microbench/kernels.cpp)
+target_link_libraries(granaria_microbench PRIVATE granaria_io benchmark::benchmark)
+target_compile_definitions(granaria_microbench PRIVATE GRANARIA_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+set_target_properties(granaria_microbench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
