@@ -89,8 +89,10 @@ TEST(Jkr, WithoutSurfaceEnergyIsHertz) {
 }
 
 // Newton warm-started from any stable-branch radius (last step's, in the engine) lands on the
-// same root as the cold start, to rounding, whether the start lies left or right of the root.
-// At -0.27 (2% above alpha_f = -0.275) f'(x) -> 0: the root is ill-conditioned, a few ulp.
+// same root as the cold start, to rounding, whether the start lies left or right of the root:
+// Newton stops when x no longer decreases, which different starts reach a few ulp apart (2 ulp
+// seen in a Debug build at -0.2); at -0.27 (2% above alpha_f = -0.275) f'(x) -> 0 and the root is
+// ill-conditioned (4 ulp seen).
 TEST(Jkr, WarmStartedContactRadiusEqualsColdStart) {
   Rig r;
   const double xs[] = {-0.27, -0.2, -0.05, 0.0, 0.01, 0.3, 1.0, 10.0, 1000.0};
@@ -99,7 +101,7 @@ TEST(Jkr, WarmStartedContactRadiusEqualsColdStart) {
     for (double y : xs) {
       const double guess = JkrNormal::contact_radius(r.p, r.Rstar, y * r.unit);
       const double warm = JkrNormal::contact_radius(r.p, r.Rstar, x * r.unit, guess);
-      EXPECT_NEAR(warm / cold, 1.0, x < -0.25 ? 2e-15 : 4e-16) << x << " from " << y;
+      EXPECT_NEAR(warm / cold, 1.0, x < -0.25 ? 2e-15 : 1e-15) << x << " from " << y;
     }
   }
 }
