@@ -68,6 +68,19 @@ inline double rotate_into_line(const Vec3& v, const Vec3& t) {
   return vt > 0.0 ? m0 : -m0;
 }
 
+// A stored tangential vector carried into this step's tangent plane, |v| kept: the line form
+// in quasi-2D, the plane form otherwise.
+inline Vec3 into_tangent(const Vec3& v, const Vec3& n, bool planar) {
+  if (!planar) return rotate_into_plane(v, n);
+  const Vec3 t(-n[1], n[0], 0.0);
+  return rotate_into_line(v, t) * t;
+}
+
+// Energy of a tangential spring holding force T at stiffness k_t = 8 G* a: |T|^2 / (2 k_t) (J).
+inline double tangential_spring_energy(const Vec3& T, double Gstar, double a) {
+  return a > 0.0 ? T.squaredNorm() / (16.0 * Gstar * a) : 0.0;
+}
+
 // The scalar M&D rules along the loading axis e for one step: Te = T.e at the start of the
 // step, dde = ddelta.e; updates branch, turning points and Masing transitions in h and
 // returns theta (1 on guard steps), which also scales the elastic part normal to e.
@@ -218,7 +231,7 @@ struct MindlinDeresiewicz {
   // |T|^2 / (2 k_t) with the initial stiffness k_t = 8 G* a: a lower bound of the M&D spring's
   // energy (micro-slip softens it), good enough for the energy guard (J).
   static double energy(const Params& p, const NormalResult& nr, const History& h) {
-    return nr.a > 0.0 ? h.md.T.squaredNorm() / (16.0 * p.Gstar * nr.a) : 0.0;
+    return tangential_spring_energy(h.md.T, p.Gstar, nr.a);
   }
 };
 

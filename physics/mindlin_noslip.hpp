@@ -9,7 +9,7 @@
 
 #include "physics/contact_geometry.hpp"
 #include "physics/material.hpp"
-#include "physics/mindlin_deresiewicz.hpp"  // rotate_into_line
+#include "physics/mindlin_deresiewicz.hpp"  // into_tangent, tangential_spring_energy
 
 namespace granaria::physics {
 
@@ -33,16 +33,8 @@ struct MindlinNoSlip {
   // Returns the tangential force on i.
   static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr,
                       History& h) {
-    Vec3 T = h.T;
-    // Rotate the stored force into the current tangent plane, magnitude preserved.
-    if (g.planar) {
-      const Vec3 t(-g.n[1], g.n[0], 0.0);
-      T = rotate_into_line(T, t) * t;
-    } else if (const double Tmag = T.norm(); Tmag > 0.0) {
-      T -= T.dot(g.n) * g.n;
-      const double m = T.norm();
-      T = (m > 0.0) ? Vec3(T * (Tmag / m)) : Vec3::Zero();
-    }
+    // The stored force, rotated into the current tangent plane with its magnitude.
+    Vec3 T = into_tangent(h.T, g.n, g.planar);
     if (h.a_prev > 0.0 && nr.a < h.a_prev) T *= nr.a / h.a_prev;
     T += (8.0 * p.Gstar * nr.a * g.dt) * g.vt;
     // Coulomb cap; with JKR adhesion mu (N + 2 Nc) (Thornton 1991; LAMMPS/Lethe jkr), Nc = 0
@@ -56,7 +48,7 @@ struct MindlinNoSlip {
   }
   // Energy of the tangential spring, |T|^2 / (2 k_t), k_t = 8 G* a (J).
   static double energy(const Params& p, const NormalResult& nr, const History& h) {
-    return nr.a > 0.0 ? h.T.squaredNorm() / (16.0 * p.Gstar * nr.a) : 0.0;
+    return tangential_spring_energy(h.T, p.Gstar, nr.a);
   }
 };
 

@@ -54,9 +54,7 @@ struct ThorntonAdhesiveTangential {
     const Vec3 dd = g.vt * g.dt;
     const double Neff = nr.N + 2.0 * nr.Nc;
     if (h.peeled == 0) {
-      Vec3 T = g.planar ? Vec3(rotate_into_line(h.md.T, Vec3(-g.n[1], g.n[0], 0.0)) *
-                               Vec3(-g.n[1], g.n[0], 0.0))
-                         : rotate_into_plane(h.md.T, g.n);
+      Vec3 T = into_tangent(h.md.T, g.n, g.planar);
       if (h.a_prev > 0.0 && nr.a < h.a_prev) T *= nr.a / h.a_prev;
       T += (8.0 * p.Gstar * nr.a) * dd;
       h.a_prev = nr.a;
@@ -79,7 +77,7 @@ struct ThorntonAdhesiveTangential {
   }
   // |T|^2 / (2 k_t), k_t = 8 G* a with the JKR radius (J).
   static double energy(const Params& p, const NormalResult& nr, const History& h) {
-    return nr.a > 0.0 ? h.md.T.squaredNorm() / (16.0 * p.Gstar * nr.a) : 0.0;
+    return tangential_spring_energy(h.md.T, p.Gstar, nr.a);
   }
 };
 
