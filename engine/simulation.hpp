@@ -26,6 +26,7 @@ struct ContactState {
 // Wall-clock seconds spent per phase of the step (summed over steps).
 struct PhaseTimes {
   double sort = 0, detect = 0, forces = 0, gather_integrate = 0, hooks = 0;
+  uint64_t neighbour_builds = 0;  // neighbour-list (re)builds (counted in detect)
 };
 
 class Simulation {

@@ -2,6 +2,7 @@
 // The templated step loop SimulationT<Dim, Law> (architecture.md "Data flow of one step"):
 //   1. sort the store by cell (stable counting sort, one permutation for every field)
 //   2. detect pairs over the half stencil of cells, in parallel over contiguous particle blocks
+//      (from a neighbour list with a skin, rebuilt from the cells when needed: same pairs)
 //   3+4. per contact: fetch last step's history by id key, compute the law into its own slot
 //   5+6. per particle: gather its contacts in a fixed order, integrate paper eq. 1-4
 // Steps 2-6 give identical bits for any thread count: the contact list is the concatenation
@@ -77,6 +78,7 @@ class SimulationT final : public Simulation {
   const ParticleStore& particles() const override { return st_; }
   ParticleStore& particles_mut() override {
     cells_valid_ = false;
+    nb_valid_ = false;    // the caller may move, add or reorder particles
     prev_valid_ = false;  // the caller may reorder: find last step's contacts by id
     energy_window_.clear();  // the caller may change the energy
     return st_;
@@ -96,6 +98,9 @@ class SimulationT final : public Simulation {
   const PhaseTimes& phase_times() const override { return times_; }
 
   void remove_particles(const std::vector<char>& keep) override {
+    for (size_t k = 0; k < keep.size(); ++k)
+      if (!keep[k]) where_[st_.id[k]] = 0;  // absent: never a candidate (see detect)
+    where_valid_ = false;
     st_.compact(keep);
     size_t w = 0;  // keep the link to last step's contact list
     for (size_t k = 0; k < keep.size(); ++k)
@@ -213,12 +218,17 @@ class SimulationT final : public Simulation {
     }
     n_ids_ = P.size();
     prev_index_.assign(P.size(), -1);
+    where_.assign(n_ids_, 0);
+    x0_.assign(n_ids_, 0.0), y0_.assign(n_ids_, 0.0), z0_.assign(n_ids_, 0.0);
   }
 
   void setup_grid() {
-    double rmax = 0, rstar_max = 0;
-    for (double r : st_.radius) rmax = std::max(rmax, r);
+    double rmax = 0, rstar_max = 0, rmin = std::numeric_limits<double>::infinity();
+    for (double r : st_.radius) rmax = std::max(rmax, r), rmin = std::min(rmin, r);
     rstar_max = rmax;  // sphere-wall contacts have R* = R
+    rmax_ = rmax;
+    skin_ = st_.size() > 0 ? spec_.neighbour_skin_fraction * rmin : 0.0;
+    nb_valid_ = false;
     range_ = 0;
     for (const auto& pr : pp_params_) range_ = std::max(range_, Law::detection_range(pr, rstar_max));
     for (const auto& pr : pw_params_) range_ = std::max(range_, Law::detection_range(pr, rstar_max));
@@ -251,9 +261,17 @@ class SimulationT final : public Simulation {
     const bool compare = cells_valid_ && cell_.size() == size_t(n);
     bool changed = false;
     const Vec3 lo = spec_.lo, hi = spec_.hi;
-#pragma omp parallel for schedule(static) reduction(min : bad) reduction(|| : changed)
+    const bool track = nb_valid_;  // largest displacement since the neighbour list was built
+    double d2max = 0;
+#pragma omp parallel for schedule(static) reduction(min : bad) reduction(|| : changed) \
+    reduction(max : d2max)
     for (long p = 0; p < n; ++p) {
       const double xs[3] = {st_.x[p], st_.y[p], st_.z[p]};
+      if (track) {
+        const uint32_t a = st_.id[p];
+        const double dx = xs[0] - x0_[a], dy = xs[1] - y0_[a], dz = xs[2] - z0_[a];
+        d2max = std::max(d2max, dx * dx + dy * dy + dz * dz);
+      }
       bool in = true;
       for (int d = 0; d < Dim; ++d) in = in && xs[d] >= lo[d] && xs[d] <= hi[d];
       if (!in) {
@@ -267,6 +285,7 @@ class SimulationT final : public Simulation {
       if (compare && !changed && cell_[p] != cell_new_[p]) changed = true;
     }
     changed = changed || !compare;
+    max_disp2_ = d2max;
     if (bad < n) {
       std::ostringstream m;
       m.precision(9);
@@ -291,6 +310,7 @@ class SimulationT final : public Simulation {
       cursor_.assign(cell_start_.begin(), cell_start_.end() - 1);
       for (long p = 0; p < n; ++p) perm_[cursor_[cell_[p]]++] = static_cast<uint32_t>(p);
       st_.apply_permutation(perm_);
+      where_valid_ = false;
       prev_tmp_.resize(n);
       for (long k = 0; k < n; ++k) prev_tmp_[k] = prev_index_[perm_[k]];
       prev_index_.swap(prev_tmp_);
@@ -377,10 +397,18 @@ class SimulationT final : public Simulation {
 
   // Pairs over the forward half stencil, walls from the cell's wall list, in one parallel
   // region. In a cell-sorted store the forward cells of a row are contiguous, so the stencil
-  // is 2 particle ranges in 2D and 5 in 3D.
+  // is 2 particle ranges in 2D and 5 in 3D. With a neighbour list (skin_ > 0) the pairs of p
+  // are its listed candidates q > p, tested the same way and put in ascending q: the list
+  // is, bit for bit, the one the cell scan gives (each p's q ascending), however often the
+  // neighbour list is rebuilt -- so a restart, which rebuilds it, changes nothing.
   void detect() {
     const long n = static_cast<long>(st_.size());
     const int nt = omp_get_max_threads();
+    const bool use_list = skin_ > 0.0;
+    // Valid while no particle has moved 0.45 skin since the build: a pair that was farther
+    // apart than r_p + r_q + range + skin is then still farther than r_p + r_q + range.
+    if (use_list && (!nb_valid_ || 4.0 * max_disp2_ > 0.81 * skin_ * skin_)) build_neighbours();
+    const bool set_where = use_list && !where_valid_;
     for (Contacts* C : {&pc_, &wc_}) C->tl_p.resize(nt), C->tl_q.resize(nt), C->start.resize(n + 1);
     rev_start_.resize(n + 1), rev_count_.resize(n), rev_cursor_.resize(n), rev_block_tot_.resize(nt);
     const double range = range_;
@@ -393,6 +421,10 @@ class SimulationT final : public Simulation {
     {
       const int t = omp_get_thread_num();
       const long b = n * t / nt, e = n * (t + 1) / nt;
+      if (set_where) {  // by id: this step's store index (removed ids were set to 0)
+#pragma omp for schedule(static)
+        for (long k = 0; k < n; ++k) where_[st_.id[k]] = uint32_t(k);
+      }
       // The append buffers are moved onto this thread's stack for the loop: the vector objects
       // in tl_p/tl_q sit side by side, and every push_back writes the end pointer, so two
       // threads appending through them share (and bounce) one cache line.
@@ -402,33 +434,49 @@ class SimulationT final : public Simulation {
       for (long p = b; p < e; ++p) {
         const double xp = X[p], yp = Y[p], zp = Z[p], rp = Rad[p] + range;
         uint32_t cnt = 0;
-        // Array pointers captured by value: the appends below must not force their reloads.
-        auto test_range = [&lp, &lq, &cnt, X, Y, Z, Rad, xp, yp, zp, rp, p](uint32_t q0, uint32_t q1) {
-          for (uint32_t q = q0; q < q1; ++q) {
-            const double dx = X[q] - xp, dy = Y[q] - yp;
-            double d2 = dx * dx + dy * dy;
-            if (Dim == 3) {
-              const double dz = Z[q] - zp;
-              d2 += dz * dz;
-            }
-            const double rr = rp + Rad[q];
-            if (d2 < rr * rr) lp.push_back(uint32_t(p)), lq.push_back(q), ++cnt;
+        auto hit = [X, Y, Z, Rad, xp, yp, zp, rp](uint32_t q) {
+          const double dx = X[q] - xp, dy = Y[q] - yp;
+          double d2 = dx * dx + dy * dy;
+          if (Dim == 3) {
+            const double dz = Z[q] - zp;
+            d2 += dz * dz;
           }
+          const double rr = rp + Rad[q];
+          return d2 < rr * rr;
         };
         const uint32_t c = cell_[p];
-        // cell coordinates from the position (a multiply, not three integer divisions)
-        const long cx = cell_coord(xp, 0), cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
-        const long x0 = std::max<long>(cx - 1, 0), x1 = std::min<long>(cx + 1, nx - 1);
-        // own cell after p, and the cell to the right: one range
-        test_range(uint32_t(p + 1), cell_start_[c + (cx + 1 < nx ? 2 : 1)]);
-        auto row = [&](long y, long z) {  // cells (x0..x1, y, z)
-          if (y < 0 || y >= ny || z >= nz) return;
-          const long r0 = x0 + nx * (y + ny * z);
-          test_range(cell_start_[r0], cell_start_[r0 + (x1 - x0) + 1]);
-        };
-        row(cy + 1, cz);
-        if (Dim == 3)
-          for (long y = cy - 1; y <= cy + 1; ++y) row(y, cz + 1);
+        const long cx = cell_coord(xp, 0);
+        if (use_list) {
+          const uint32_t a = st_.id[p];
+          const size_t first = lq.size();
+          for (uint32_t k = nb_start_[a]; k < nb_start_[a + 1]; ++k) {
+            const uint32_t q = where_[nb_[k]];
+            if (q > uint32_t(p) && hit(q)) lq.push_back(q);
+          }
+          cnt = uint32_t(lq.size() - first);
+          for (size_t u = first + 1; u < lq.size(); ++u)  // insertion sort: a few entries
+            for (size_t v = u; v > first && lq[v - 1] > lq[v]; --v) std::swap(lq[v - 1], lq[v]);
+          lp.insert(lp.end(), cnt, uint32_t(p));
+        } else {
+          // Array pointers captured by value: the appends below must not force their reloads.
+          auto test_range = [&lp, &lq, &cnt, &hit, p](uint32_t q0, uint32_t q1) {
+            for (uint32_t q = q0; q < q1; ++q)
+              if (hit(q)) lp.push_back(uint32_t(p)), lq.push_back(q), ++cnt;
+          };
+          // cell coordinates from the position (a multiply, not three integer divisions)
+          const long cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
+          const long x0 = std::max<long>(cx - 1, 0), x1 = std::min<long>(cx + 1, nx - 1);
+          // own cell after p, and the cell to the right: one range
+          test_range(uint32_t(p + 1), cell_start_[c + (cx + 1 < nx ? 2 : 1)]);
+          auto row = [&](long y, long z) {  // cells (x0..x1, y, z)
+            if (y < 0 || y >= ny || z >= nz) return;
+            const long r0 = x0 + nx * (y + ny * z);
+            test_range(cell_start_[r0], cell_start_[r0 + (x1 - x0) + 1]);
+          };
+          row(cy + 1, cz);
+          if (Dim == 3)
+            for (long y = cy - 1; y <= cy + 1; ++y) row(y, cz + 1);
+        }
         pc_.start[p + 1] = cnt;
         uint32_t wcnt = 0;
         for (uint32_t s = cell_walls_start_[c]; s < cell_walls_start_[c + 1]; ++s) {
@@ -448,6 +496,72 @@ class SimulationT final : public Simulation {
 #pragma omp barrier
       reverse_block(n, t, nt);
     }
+    if (set_where) where_valid_ = true;
+  }
+
+  // Neighbour list: every pair closer than r_p + r_q + range + skin, found over the forward
+  // cells within that reach (K cells per axis), stored by id in both directions; positions
+  // by id for the displacement test in sort_by_cell.
+  void build_neighbours() {
+    const long n = static_cast<long>(st_.size());
+    const int nt = omp_get_max_threads();
+    std::fill(where_.begin(), where_.end(), 0u);
+    const double reach = 2.0 * rmax_ + range_ + skin_;
+    long K[3];
+    for (int d = 0; d < 3; ++d)
+      K[d] = (Dim == 2 && d == 2) ? 0 : std::max<long>(1, long(std::ceil(reach * inv_cell_[d] * (1.0 + 1e-12))));
+    const long nx = ncell_[0], ny = ncell_[1], nz = ncell_[2];
+    const double range_skin = range_ + skin_;
+    nb_tl_.resize(nt);
+    std::vector<uint32_t> count(n_ids_ + 1, 0);
+#pragma omp parallel num_threads(nt)
+    {
+      const int t = omp_get_thread_num();
+      const long b = n * t / nt, e = n * (t + 1) / nt;
+      std::vector<uint32_t> ab;  // pairs (id, id) as consecutive entries, on this thread's stack
+      ab.swap(nb_tl_[t]);
+      ab.clear();
+#pragma omp for schedule(static)
+      for (long k = 0; k < n; ++k) {
+        const uint32_t a = st_.id[k];
+        where_[a] = uint32_t(k), x0_[a] = st_.x[k], y0_[a] = st_.y[k], z0_[a] = st_.z[k];
+      }
+      for (long p = b; p < e; ++p) {
+        const double xp = st_.x[p], yp = st_.y[p], zp = st_.z[p];
+        const double rp = st_.radius[p] + range_skin;
+        const uint32_t a = st_.id[p];
+        auto test_range = [&](uint32_t q0, uint32_t q1) {
+          for (uint32_t q = q0; q < q1; ++q) {
+            const double dx = st_.x[q] - xp, dy = st_.y[q] - yp, dz = st_.z[q] - zp;
+            const double rr = rp + st_.radius[q];
+            if (dx * dx + dy * dy + dz * dz < rr * rr) ab.push_back(a), ab.push_back(st_.id[q]);
+          }
+        };
+        const long cx = cell_coord(xp, 0), cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
+        const long x0 = std::max<long>(cx - K[0], 0), x1 = std::min<long>(cx + K[0], nx - 1);
+        const uint32_t c = cell_[p];
+        test_range(uint32_t(p + 1), cell_start_[c + std::min<long>(K[0], nx - 1 - cx) + 1]);
+        auto row = [&](long y, long z) {
+          if (y < 0 || y >= ny || z >= nz) return;
+          const long r0 = x0 + nx * (y + ny * z);
+          test_range(cell_start_[r0], cell_start_[r0 + (x1 - x0) + 1]);
+        };
+        for (long y = cy + 1; y <= cy + K[1]; ++y) row(y, cz);
+        for (long z = cz + 1; z <= cz + K[2]; ++z)
+          for (long y = cy - K[1]; y <= cy + K[1]; ++y) row(y, z);
+      }
+      ab.swap(nb_tl_[t]);
+    }
+    // CSR by id, both directions (the order inside a list does not matter: detect sorts).
+    for (const auto& ab : nb_tl_)
+      for (size_t k = 0; k < ab.size(); k += 2) ++count[ab[k] + 1], ++count[ab[k + 1] + 1];
+    for (size_t a = 0; a < n_ids_; ++a) count[a + 1] += count[a];
+    nb_start_ = count;
+    nb_.resize(count[n_ids_]);
+    for (const auto& ab : nb_tl_)
+      for (size_t k = 0; k < ab.size(); k += 2) nb_[count[ab[k]]++] = ab[k + 1], nb_[count[ab[k + 1]]++] = ab[k];
+    nb_valid_ = true, where_valid_ = true;
+    ++times_.neighbour_builds;
   }
 
   // Reverse index for the particles q of this thread's block [b, e): the pair contacts where
@@ -873,6 +987,15 @@ class SimulationT final : public Simulation {
   long ncell_[3] = {1, 1, 1};
   double inv_cell_[3] = {1, 1, 1};
   double range_ = 0;
+  double rmax_ = 0;
+  // neighbour list (detect, build_neighbours)
+  double skin_ = 0;                      // m; 0: scan the cells every step
+  std::vector<uint32_t> nb_start_, nb_;  // by id: the candidates of each particle
+  std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
+  std::vector<double> x0_, y0_, z0_;     // by id: positions at the build
+  std::vector<uint32_t> where_;          // by id: store index (0 if absent)
+  double max_disp2_ = 0;                 // this step's largest squared displacement since the build
+  bool nb_valid_ = false, where_valid_ = false;
   std::vector<uint32_t> cell_, cell_new_, cell_start_, perm_, cursor_;
   std::vector<uint32_t> cell_walls_start_, cell_walls_;  // per cell: walls within reach
   std::vector<size_t> off_p_, off_w_;

@@ -96,12 +96,14 @@ int run_bench(const BenchOptions& opt) {
   }
   const fs::path tmp = fs::temp_directory_path() / ("granaria_bench_" + std::to_string(::getpid()));
   std::string json_rows;
-  std::printf("%-17s %7s %7s %9s %14s %9s %8s %8s %10s | %6s %6s %6s %6s %6s\n", "scene", "threads",
+  std::printf("%-17s %7s %7s %9s %14s %9s %8s %8s %10s | %6s %6s %6s %6s %6s %7s\n", "scene", "threads",
               "steps", "particles", "p-steps/s", "ns/p-step", "speedup", "effic.", "ns/contact",
-              "sort%", "detect", "forces", "integ%", "hooks%");
+              "sort%", "detect", "forces", "integ%", "hooks%", "nblist");
   for (const auto& name : opt.scenes) {
     const SceneDef& def = scenes().at(name);
-    const RunConfig rc = load_config(dir / def.file, def.overrides);
+    std::vector<std::string> ov = def.overrides;
+    ov.insert(ov.end(), opt.sets.begin(), opt.sets.end());
+    const RunConfig rc = load_config(dir / def.file, ov);
     double base = 0;
     for (int t : opt.threads) {
       std::vector<Sample> samples;
@@ -124,14 +126,14 @@ int run_bench(const BenchOptions& opt) {
       auto pct = [&](double x) { return tot > 0 ? 100.0 * x / tot : 0.0; };
       // Forces phase (history remap + law) per active contact and step, thread-seconds.
       const double ns_contact = s.contact_steps > 0 ? 1e9 * p.forces * t / s.contact_steps : 0.0;
-      std::printf("%-17s %7d %7llu %9zu %14.4g %9.1f %8.2f %8.2f %10.1f | %6.1f %6.1f %6.1f %6.1f %6.1f\n",
+      std::printf("%-17s %7d %7llu %9zu %14.4g %9.1f %8.2f %8.2f %10.1f | %6.1f %6.1f %6.1f %6.1f %6.1f %7llu\n",
                   name.c_str(), t, (unsigned long long)opt.steps, s.particles, med, 1e9 / med,
                   speedup, eff, ns_contact, pct(p.sort), pct(p.detect), pct(p.forces),
-                  pct(p.gather_integrate), pct(p.hooks));
+                  pct(p.gather_integrate), pct(p.hooks), (unsigned long long)p.neighbour_builds);
       JsonObject ph;
       ph.num("sort_s", p.sort).num("detect_and_history_map_s", p.detect)
           .num("remap_and_forces_s", p.forces).num("gather_and_integrate_s", p.gather_integrate)
-          .num("recorders_s", p.hooks);
+          .num("recorders_s", p.hooks).integer("neighbour_list_builds", int64_t(p.neighbour_builds));
       JsonObject row;
       row.str("scene", name).integer("threads", t).integer("steps", int64_t(opt.steps))
           .integer("particles", int64_t(s.particles)).num("particle_steps_per_s", med)
@@ -152,7 +154,8 @@ int run_bench(const BenchOptions& opt) {
   }
   std::printf("phases: sort = cell sort + permutation; detect = history index + pair/wall detection "
               "+ reverse index; forces = history remap + contact laws; integ = gather + integration; "
-              "ns/contact = forces phase x threads / active contact-steps\n");
+              "ns/contact = forces phase x threads / active contact-steps; nblist = neighbour-list builds "
+              "in the run (contact.neighbour_skin_fraction)\n");
   return 0;
 }
 

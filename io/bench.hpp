@@ -13,6 +13,7 @@ struct BenchOptions {
   int repeat = 3;
   std::string json;         // write results here if not empty
   std::string configs_dir;  // where the scenes' configs are; default: ./configs, else the source tree's
+  std::vector<std::string> sets;  // KEY=VALUE overrides applied to every scene (after its own)
 };
 
 // Scene name -> config file and overrides (hard-noslip = hard.toml with the no-slip law).

@@ -217,6 +217,9 @@ RunConfig build(toml::table& root, const std::string& origin, const std::string&
                      "\" with contact.tangential = \"" + s.tangential_law +
                      "\" is not a supported combination; supported (normal + tangential): " +
                      physics::supported_law_list());
+  s.neighbour_skin_fraction = con.num("neighbour_skin_fraction", 0.2);
+  if (!(s.neighbour_skin_fraction >= 0 && s.neighbour_skin_fraction <= 10))
+    con.fail("neighbour_skin_fraction", "must be from 0 to 10 (fraction of the smallest radius)");
   con.finish();
 
   std::vector<std::string> mat_names;

@@ -103,6 +103,7 @@ int main(int argc, char** argv) {
   bench->add_option("--repeat", bopt.repeat, "runs per point; the median is reported (default 3)");
   bench->add_option("--json", bopt.json, "also write the results as JSON");
   bench->add_option("--configs", bopt.configs_dir, "folder of the scene configs (default ./configs)");
+  bench->add_option("--set", bopt.sets, "override a config key of every scene: KEY=VALUE (repeatable)");
 
   auto* val = app.add_subcommand("validate", "run the contact-physics validation suite");
   std::string json;

@@ -61,9 +61,12 @@ std::set<std::pair<uint32_t, uint32_t>> brute_force_pairs(const SceneSpec& s) {
   return out;
 }
 
-void expect_detection_matches_brute_force(int dim) {
+// skin: contact.neighbour_skin_fraction (0: the cell scan; > 0: the neighbour list, whose
+// build reaches 1 or, for the large skin, 2 cells out).
+void expect_detection_matches_brute_force(int dim, double skin) {
   for (uint64_t seed = 1; seed <= 4; ++seed) {
-    const SceneSpec s = random_scene(dim, dim == 2 ? 900 : 2500, seed);
+    SceneSpec s = random_scene(dim, dim == 2 ? 900 : 2500, seed);
+    s.neighbour_skin_fraction = skin;
     auto sim = make_simulation(s);
     sim->run(1, {});
     const ContactState c = sim->export_contacts(false);
@@ -72,15 +75,79 @@ void expect_detection_matches_brute_force(int dim) {
     EXPECT_EQ(found.size(), c.a.size()) << "a pair was listed twice";
     const auto expected = brute_force_pairs(s);
     EXPECT_GT(expected.size(), 100u);
-    EXPECT_EQ(found, expected) << "seed " << seed;
+    EXPECT_EQ(found, expected) << "seed " << seed << ", skin " << skin;
     EXPECT_EQ(sim->pair_contact_count(), expected.size());
   }
 }
 
 }  // namespace
 
-TEST(Detection, CellPairsEqualBruteForce2D) { expect_detection_matches_brute_force(2); }
-TEST(Detection, CellPairsEqualBruteForce3D) { expect_detection_matches_brute_force(3); }
+TEST(Detection, CellPairsEqualBruteForce2D) {
+  for (double skin : {0.0, 0.2, 3.0}) expect_detection_matches_brute_force(2, skin);
+}
+TEST(Detection, CellPairsEqualBruteForce3D) {
+  for (double skin : {0.0, 0.2, 3.0}) expect_detection_matches_brute_force(3, skin);
+}
+
+namespace {
+// A box of moving, colliding spheres (no initial overlap) under gravity, walls on every side.
+SceneSpec moving_box(int dim) {
+  SceneSpec s;
+  s.dim = dim;
+  s.materials = {hard()};
+  s.tangential_law = "mindlin_deresiewicz";
+  const int m = dim == 2 ? 30 : 8;  // spheres per side
+  const double h = 1.05 * kDiam[0], L = m * h;
+  s.lo = Vec3::Zero();
+  s.hi = Vec3(L, L, dim == 3 ? L : 1.0);
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> jit(-0.02 * h, 0.02 * h), vel(-5.0, 5.0);
+  std::uniform_int_distribution<int> cls(0, 1);  // the two largest classes: frequent collisions
+  for (int k = 0; k < (dim == 2 ? m * m : m * m * m); ++k) {
+    ParticleSpec p;
+    const int ix[3] = {k % m, (k / m) % m, k / (m * m)};
+    for (int d = 0; d < dim; ++d) p.x[d] = (ix[d] + 0.5) * h + jit(rng), p.v[d] = vel(rng);
+    p.radius = 0.5 * kDiam[cls(rng)];
+    s.particles.push_back(p);
+  }
+  for (int d = 0; d < dim; ++d)
+    for (int side = 0; side < 2; ++side) {
+      WallSpec w;
+      w.point = Vec3::Zero();
+      w.point[d] = side ? L : 0.0;
+      w.normal = Vec3::Zero();
+      w.normal[d] = side ? -1.0 : 1.0;
+      s.walls.push_back(w);
+    }
+  s.dt = 0.2 * rayleigh_time_step(s);
+  return s;
+}
+
+std::string moving_box_digest(int dim, double skin, int threads, uint64_t steps) {
+  omp_set_num_threads(threads);
+  SceneSpec s = moving_box(dim);
+  s.neighbour_skin_fraction = skin;
+  auto sim = make_simulation(s);
+  double contact_steps = 0;  // the collisions exercise the detection
+  sim->run(steps, [&](const Simulation& m) { return contact_steps += m.pair_contact_count(), true; });
+  EXPECT_GT(contact_steps, 0.01 * double(steps * s.particles.size()));
+  if (skin > 0) EXPECT_GT(sim->phase_times().neighbour_builds, skin < 0.1 ? 20u : 1u);
+  omp_set_num_threads(2);
+  return state_digest(*sim);
+}
+}  // namespace
+
+// The neighbour list changes how pairs are found, not which: every skin (rebuilt every few
+// steps at 0.02, rarely at 1.0) gives the bits of the cell scan, at 1 and 2 threads.
+TEST(Detection, NeighbourListGivesTheCellScanBitsForAnySkin) {
+  for (int dim : {2, 3}) {
+    const uint64_t steps = dim == 2 ? 5000 : 1500;
+    const std::string ref = moving_box_digest(dim, 0.0, 1, steps);
+    for (auto [skin, threads] : {std::pair{0.02, 2}, {0.2, 1}, {1.0, 2}})
+      EXPECT_EQ(moving_box_digest(dim, skin, threads, steps), ref)
+          << dim << "D, skin " << skin << ", " << threads << " thread(s)";
+  }
+}
 
 TEST(ParticleStore, EveryFieldIsPermuted) {
   ParticleStore st;
