@@ -102,6 +102,8 @@ inline double md_axis_step(double L, double kt0, double mdN, double dN, double d
   if (dN > 0.0 && kt0 * dd_norm < mdN) {
     // Guard: the normal increment dominates, nothing slips.
     Te += kt0 * dde;
+    h.Tstar += s * mdN;
+    h.Tstar2 -= s * mdN;
   } else {
     double th3;
     if (h.branch == 0)
@@ -112,20 +114,27 @@ inline double md_axis_step(double L, double kt0, double mdN, double dN, double d
       th3 = 1.0 - (s * (Te - h.Tstar2) + 2.0 * mdN) / (2.0 * L);
     th3 = th3 < 0.0 ? 0.0 : (th3 > 1.0 ? 1.0 : th3);
     th = cbrt_nonneg(th3);
-    // Stage 1 (normal increment at fixed stick radius): s (-1)^k mu dN (1 - theta).
+    // Stage 1 (normal increment at fixed stick radius): s (-1)^k mu dN (1 - theta); the
+    // turning points move with the slip limit (§2.2, stage-1 argument).
     Te += (h.branch == 1 ? -s : s) * mdN * (1.0 - th);
+    h.Tstar += s * mdN;
+    h.Tstar2 -= s * mdN;
     // Stage 2 (Cattaneo increment at the new N): dT/ddelta = 8 G* a (1 - w/C)^(1/3) along the
-    // branch (C = mu N loading, 2 mu N un/reloading), integrated exactly over the step:
-    // u^(2/3) falls by (2/3) 8 G* a |ddelta| / C. For small steps this is 8 G* a theta ddelta
-    // (the rule above); exact integration removes the explicit-theta error near sliding.
+    // branch (C = mu N loading, 2 mu N un/reloading), integrated exactly over the step from
+    // the state stage 1 left, u1^3 = 1 - w/C: u^(2/3) falls by (2/3) 8 G* a |ddelta| / C. For
+    // small steps this is 8 G* a theta ddelta (the rule above). Starting from stage 1's state,
+    // not from theta, keeps gross sliding exact: a sliding contact whose increment overshoots
+    // the limit stays at mu N instead of being left mu dN theta below it, where the cube root
+    // made the outcome hang on rounding (convergence in dt was erratic, +-0.4% in e_t).
     const double C = h.branch == 0 ? L : 2.0 * L;
-    const double x = th * th - (2.0 / 3.0) * kt0 * std::abs(dde) / C;
+    const double w = h.branch == 0 ? s * Te : (h.branch == 1 ? s * (h.Tstar - Te) : s * (Te - h.Tstar2));
+    double u3 = 1.0 - w / C;
+    u3 = u3 < 0.0 ? 0.0 : (u3 > 1.0 ? 1.0 : u3);
+    const double u = cbrt_nonneg(u3);
+    const double x = u * u - (2.0 / 3.0) * kt0 * std::abs(dde) / C;
     const double u1 = x > 0.0 ? x * std::sqrt(x) : 0.0;
-    Te += (dde > 0.0 ? 1.0 : (dde < 0.0 ? -1.0 : 0.0)) * C * (th3 - u1);
+    Te += (dde > 0.0 ? 1.0 : (dde < 0.0 ? -1.0 : 0.0)) * C * (u3 - u1);
   }
-  // Turning points move with the slip limit (§2.2, stage-1 argument).
-  h.Tstar += s * mdN;
-  h.Tstar2 -= s * mdN;
   // Masing transitions.
   if (h.branch == 2 && s * Te >= s * h.Tstar) {
     h.branch = 0;
