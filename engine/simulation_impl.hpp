@@ -98,9 +98,15 @@ class SimulationT final : public Simulation {
   const PhaseTimes& phase_times() const override { return times_; }
 
   void remove_particles(const std::vector<char>& keep) override {
-    for (size_t k = 0; k < keep.size(); ++k)
-      if (!keep[k]) where_[st_.id[k]] = 0;  // absent: never a candidate (see detect)
-    where_valid_ = false;
+    if (nb_valid_) {  // the list keeps its rows; a removed particle's row maps to 0
+      size_t w = 0;
+      for (size_t k = 0; k < keep.size(); ++k) {
+        if (!keep[k]) cur_[row_of_[k]] = 0;  // never a candidate (see detect)
+        else row_of_[w++] = row_of_[k];
+      }
+      row_of_.resize(w);
+      cur_valid_ = false;
+    }
     st_.compact(keep);
     size_t w = 0;  // keep the link to last step's contact list
     for (size_t k = 0; k < keep.size(); ++k)
@@ -218,8 +224,6 @@ class SimulationT final : public Simulation {
     }
     n_ids_ = P.size();
     prev_index_.assign(P.size(), -1);
-    where_.assign(n_ids_, 0);
-    x0_.assign(n_ids_, 0.0), y0_.assign(n_ids_, 0.0), z0_.assign(n_ids_, 0.0);
   }
 
   void setup_grid() {
@@ -268,7 +272,7 @@ class SimulationT final : public Simulation {
     for (long p = 0; p < n; ++p) {
       const double xs[3] = {st_.x[p], st_.y[p], st_.z[p]};
       if (track) {
-        const uint32_t a = st_.id[p];
+        const uint32_t a = row_of_[p];
         const double dx = xs[0] - x0_[a], dy = xs[1] - y0_[a], dz = xs[2] - z0_[a];
         d2max = std::max(d2max, dx * dx + dy * dy + dz * dz);
       }
@@ -310,10 +314,15 @@ class SimulationT final : public Simulation {
       cursor_.assign(cell_start_.begin(), cell_start_.end() - 1);
       for (long p = 0; p < n; ++p) perm_[cursor_[cell_[p]]++] = static_cast<uint32_t>(p);
       st_.apply_permutation(perm_);
-      where_valid_ = false;
       prev_tmp_.resize(n);
       for (long k = 0; k < n; ++k) prev_tmp_[k] = prev_index_[perm_[k]];
       prev_index_.swap(prev_tmp_);
+      if (nb_valid_) {
+        row_tmp_.resize(n);
+        for (long k = 0; k < n; ++k) row_tmp_[k] = row_of_[perm_[k]];
+        row_of_.swap(row_tmp_);
+        cur_valid_ = false;
+      }
       for (size_t c = 0; c < nc; ++c)
         for (uint32_t k = cell_start_[c]; k < cell_start_[c + 1]; ++k) cell_[k] = uint32_t(c);
     }
@@ -408,7 +417,7 @@ class SimulationT final : public Simulation {
     // Valid while no particle has moved 0.45 skin since the build: a pair that was farther
     // apart than r_p + r_q + range + skin is then still farther than r_p + r_q + range.
     if (use_list && (!nb_valid_ || 4.0 * max_disp2_ > 0.81 * skin_ * skin_)) build_neighbours();
-    const bool set_where = use_list && !where_valid_;
+    const bool set_cur = use_list && !cur_valid_;
     for (Contacts* C : {&pc_, &wc_}) C->tl_p.resize(nt), C->tl_q.resize(nt), C->start.resize(n + 1);
     rev_start_.resize(n + 1), rev_count_.resize(n), rev_cursor_.resize(n), rev_block_tot_.resize(nt);
     const double range = range_;
@@ -421,9 +430,9 @@ class SimulationT final : public Simulation {
     {
       const int t = omp_get_thread_num();
       const long b = n * t / nt, e = n * (t + 1) / nt;
-      if (set_where) {  // by id: this step's store index (removed ids were set to 0)
+      if (set_cur) {  // by row: this step's store index (removed rows were set to 0)
 #pragma omp for schedule(static)
-        for (long k = 0; k < n; ++k) where_[st_.id[k]] = uint32_t(k);
+        for (long k = 0; k < n; ++k) cur_[row_of_[k]] = uint32_t(k);
       }
       // The append buffers are moved onto this thread's stack for the loop: the vector objects
       // in tl_p/tl_q sit side by side, and every push_back writes the end pointer, so two
@@ -447,10 +456,10 @@ class SimulationT final : public Simulation {
         const uint32_t c = cell_[p];
         const long cx = cell_coord(xp, 0);
         if (use_list) {
-          const uint32_t a = st_.id[p];
+          const uint32_t a = row_of_[p];
           const size_t first = lq.size();
           for (uint32_t k = nb_start_[a]; k < nb_start_[a + 1]; ++k) {
-            const uint32_t q = where_[nb_[k]];
+            const uint32_t q = cur_[nb_[k]];
             if (q > uint32_t(p) && hit(q)) lq.push_back(q);
           }
           cnt = uint32_t(lq.size() - first);
@@ -496,16 +505,19 @@ class SimulationT final : public Simulation {
 #pragma omp barrier
       reverse_block(n, t, nt);
     }
-    if (set_where) where_valid_ = true;
+    if (set_cur) cur_valid_ = true;
   }
 
   // Neighbour list: every pair closer than r_p + r_q + range + skin, found over the forward
-  // cells within that reach (K cells per axis), stored by id in both directions; positions
-  // by id for the displacement test in sort_by_cell.
+  // cells within that reach (K cells per axis), in both directions, in rows = the store order
+  // of the build (so a step walks it nearly in sequence); row_of_ follows the particles through
+  // sorts and removals, cur_ maps a row to its particle's store index now. Positions by row
+  // for the displacement test in sort_by_cell.
   void build_neighbours() {
     const long n = static_cast<long>(st_.size());
     const int nt = omp_get_max_threads();
-    std::fill(where_.begin(), where_.end(), 0u);
+    row_of_.resize(n), cur_.resize(n);
+    x0_.resize(n), y0_.resize(n), z0_.resize(n);
     const double reach = 2.0 * rmax_ + range_ + skin_;
     long K[3];
     for (int d = 0; d < 3; ++d)
@@ -513,28 +525,26 @@ class SimulationT final : public Simulation {
     const long nx = ncell_[0], ny = ncell_[1], nz = ncell_[2];
     const double range_skin = range_ + skin_;
     nb_tl_.resize(nt);
-    std::vector<uint32_t> count(n_ids_ + 1, 0);
+    std::vector<uint32_t> count(n + 1, 0);
 #pragma omp parallel num_threads(nt)
     {
       const int t = omp_get_thread_num();
       const long b = n * t / nt, e = n * (t + 1) / nt;
-      std::vector<uint32_t> ab;  // pairs (id, id) as consecutive entries, on this thread's stack
+      std::vector<uint32_t> ab;  // pairs (row, row) as consecutive entries, on this thread's stack
       ab.swap(nb_tl_[t]);
       ab.clear();
 #pragma omp for schedule(static)
-      for (long k = 0; k < n; ++k) {
-        const uint32_t a = st_.id[k];
-        where_[a] = uint32_t(k), x0_[a] = st_.x[k], y0_[a] = st_.y[k], z0_[a] = st_.z[k];
-      }
+      for (long k = 0; k < n; ++k)
+        row_of_[k] = cur_[k] = uint32_t(k), x0_[k] = st_.x[k], y0_[k] = st_.y[k], z0_[k] = st_.z[k];
       for (long p = b; p < e; ++p) {
         const double xp = st_.x[p], yp = st_.y[p], zp = st_.z[p];
         const double rp = st_.radius[p] + range_skin;
-        const uint32_t a = st_.id[p];
+        const uint32_t a = uint32_t(p);
         auto test_range = [&](uint32_t q0, uint32_t q1) {
           for (uint32_t q = q0; q < q1; ++q) {
             const double dx = st_.x[q] - xp, dy = st_.y[q] - yp, dz = st_.z[q] - zp;
             const double rr = rp + st_.radius[q];
-            if (dx * dx + dy * dy + dz * dz < rr * rr) ab.push_back(a), ab.push_back(st_.id[q]);
+            if (dx * dx + dy * dy + dz * dz < rr * rr) ab.push_back(a), ab.push_back(q);
           }
         };
         const long cx = cell_coord(xp, 0), cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
@@ -552,15 +562,15 @@ class SimulationT final : public Simulation {
       }
       ab.swap(nb_tl_[t]);
     }
-    // CSR by id, both directions (the order inside a list does not matter: detect sorts).
+    // CSR by row, both directions (the order inside a list does not matter: detect sorts).
     for (const auto& ab : nb_tl_)
       for (size_t k = 0; k < ab.size(); k += 2) ++count[ab[k] + 1], ++count[ab[k + 1] + 1];
-    for (size_t a = 0; a < n_ids_; ++a) count[a + 1] += count[a];
+    for (long a = 0; a < n; ++a) count[a + 1] += count[a];
     nb_start_ = count;
-    nb_.resize(count[n_ids_]);
+    nb_.resize(count[n]);
     for (const auto& ab : nb_tl_)
       for (size_t k = 0; k < ab.size(); k += 2) nb_[count[ab[k]]++] = ab[k + 1], nb_[count[ab[k + 1]]++] = ab[k];
-    nb_valid_ = true, where_valid_ = true;
+    nb_valid_ = true, cur_valid_ = true;
     ++times_.neighbour_builds;
   }
 
@@ -990,12 +1000,13 @@ class SimulationT final : public Simulation {
   double rmax_ = 0;
   // neighbour list (detect, build_neighbours)
   double skin_ = 0;                      // m; 0: scan the cells every step
-  std::vector<uint32_t> nb_start_, nb_;  // by id: the candidates of each particle
+  std::vector<uint32_t> nb_start_, nb_;  // by row: the candidates' rows
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
-  std::vector<double> x0_, y0_, z0_;     // by id: positions at the build
-  std::vector<uint32_t> where_;          // by id: store index (0 if absent)
+  std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
+  std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row
+  std::vector<uint32_t> cur_;            // by row: store index now (0 if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
-  bool nb_valid_ = false, where_valid_ = false;
+  bool nb_valid_ = false, cur_valid_ = false;
   std::vector<uint32_t> cell_, cell_new_, cell_start_, perm_, cursor_;
   std::vector<uint32_t> cell_walls_start_, cell_walls_;  // per cell: walls within reach
   std::vector<size_t> off_p_, off_w_;
