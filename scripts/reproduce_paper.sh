@@ -2,7 +2,12 @@
 # Reproduces the paper's silo discharges (issue 7): fill + settle once (configs/fill.toml), then
 # SOFT, HARD and ADHE from the same packing, then figures and docs/reproduction/report.md.
 # Usage: scripts/reproduce_paper.sh [THREADS]   (env: BIN=build/granaria, RUNS=runs,
-#        OUT=docs/reproduction, CASES="soft hard adhe", EXTRA_ADHE_NONADHESIVE_WALLS=1)
+#        OUT=docs/reproduction, CASES="soft hard adhe", EXTRA_ADHE_NONADHESIVE_WALLS=1,
+#        EXTRA_ADHE_NOPEELING=1)
+# The two extras separate the mechanisms of the ADHE delay (issue 7): adhesion at the walls
+# (ADHE with silo.surface_energy = 0) and the adhesive tangential law's peeling (ADHE with
+# jkr + mindlin_noslip: JKR bonds kept, tangential force capped at mu (N + 2 Nc) from the
+# first touch, no Savkoor-Briggs peeling stage).
 # Existing finished runs (summary.json present) are reused, not recomputed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,6 +38,10 @@ for c in $CASES; do ARGS+=("$c=$RUNS/$c"); done
 if [ "${EXTRA_ADHE_NONADHESIVE_WALLS:-0}" = 1 ]; then
   run_once adhe_nonadhesive_walls configs/adhe.toml --set silo.surface_energy=0.0
   ARGS+=("adhe_nonadhesive_walls=$RUNS/adhe_nonadhesive_walls")
+fi
+if [ "${EXTRA_ADHE_NOPEELING:-0}" = 1 ]; then
+  run_once adhe_nopeeling configs/adhe.toml --set contact.tangential=mindlin_noslip
+  ARGS+=("adhe_nopeeling=$RUNS/adhe_nopeeling")
 fi
 $PY scripts/silo_figures.py --out "$OUT" "${ARGS[@]}"
 $PY scripts/silo_report.py --out "$OUT/report.md" --fill "$RUNS/fill" --figs "$OUT" "${ARGS[@]}"
