@@ -123,13 +123,26 @@ SceneSpec moving_box(int dim) {
   return s;
 }
 
-std::string moving_box_digest(int dim, double skin, int threads, uint64_t steps) {
+// jkr: adhesive spheres (the detection range reaches past contact); removal: every 7th
+// particle is removed half way, as the discharge recorder does.
+std::string moving_box_digest(int dim, double skin, int threads, uint64_t steps, bool jkr = false,
+                              bool removal = false) {
   omp_set_num_threads(threads);
   SceneSpec s = moving_box(dim);
   s.neighbour_skin_fraction = skin;
+  if (jkr) s.normal_law = "jkr", s.tangential_law = "thornton_adhesive", s.materials[0].surface_energy = 0.5;
   auto sim = make_simulation(s);
   double contact_steps = 0;  // the collisions exercise the detection
-  sim->run(steps, [&](const Simulation& m) { return contact_steps += m.pair_contact_count(), true; });
+  auto count = [&](const Simulation& m) { return contact_steps += m.pair_contact_count(), true; };
+  if (removal) {
+    sim->run(steps / 2, count);
+    std::vector<char> keep(sim->particles().size(), 1);
+    for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim->particles().id[k] % 7 != 0;
+    sim->remove_particles(keep);
+    sim->run(steps - steps / 2, count);
+  } else {
+    sim->run(steps, count);
+  }
   EXPECT_GT(contact_steps, 0.01 * double(steps * s.particles.size()));
   if (skin > 0) EXPECT_GT(sim->phase_times().neighbour_builds, skin < 0.1 ? 20u : 1u);
   omp_set_num_threads(2);
@@ -146,6 +159,13 @@ TEST(Detection, NeighbourListGivesTheCellScanBitsForAnySkin) {
     for (auto [skin, threads] : {std::pair{0.02, 2}, {0.2, 1}, {1.0, 2}})
       EXPECT_EQ(moving_box_digest(dim, skin, threads, steps), ref)
           << dim << "D, skin " << skin << ", " << threads << " thread(s)";
+  }
+  // 2D with JKR + Thornton (detection range > 0) and with particles removed mid-run.
+  for (auto [jkr, removal] : {std::pair{true, false}, {false, true}}) {
+    const std::string ref = moving_box_digest(2, 0.0, 1, 3000, jkr, removal);
+    for (double skin : {0.02, 0.2})
+      EXPECT_EQ(moving_box_digest(2, skin, 2, 3000, jkr, removal), ref)
+          << (jkr ? "jkr" : "removal") << ", skin " << skin;
   }
 }
 
