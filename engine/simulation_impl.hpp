@@ -454,7 +454,6 @@ class SimulationT final : public Simulation {
           return d2 < rr * rr;
         };
         const uint32_t c = cell_[p];
-        const long cx = cell_coord(xp, 0);
         if (use_list) {
           const uint32_t a = row_of_[p];
           const size_t first = lq.size();
@@ -473,7 +472,7 @@ class SimulationT final : public Simulation {
               if (hit(q)) lp.push_back(uint32_t(p)), lq.push_back(q), ++cnt;
           };
           // cell coordinates from the position (a multiply, not three integer divisions)
-          const long cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
+          const long cx = cell_coord(xp, 0), cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
           const long x0 = std::max<long>(cx - 1, 0), x1 = std::min<long>(cx + 1, nx - 1);
           // own cell after p, and the cell to the right: one range
           test_range(uint32_t(p + 1), cell_start_[c + (cx + 1 < nx ? 2 : 1)]);
