@@ -1,7 +1,8 @@
 #pragma once
 // Measured largest stable time step per contact law, as a fraction of the Rayleigh step dt_R
 // (docs/stability.md). Measurement: DISABLED_StabilityScan.LargestStableDtFractionPerLaw in
-// tests/test_stability.cpp, measured 2026-12-12 for issue 5 (Release, build-stab). Per law and material
+// tests/test_stability.cpp, measured 2026-12-12 for issue 5 and again on the engine of df8185b
+// (same minima). Per law and material
 // (HARD E = 7e10 Pa, SOFT E = 7e7 Pa; nu 0.25, rho 2650, mu 0.35; jkr laws gamma 0.01 J/m^2)
 // the value is the minimum over three scenes of the largest fraction that ends bounded:
 //  - head-on impact of two 0.3122 mm spheres at 1 m/s (no RunError, separated, KE gain <= 10%);
