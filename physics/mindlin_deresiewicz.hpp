@@ -98,37 +98,33 @@ inline double md_axis_step(double L, double kt0, double mdN, double dN, double d
   } else if (h.branch == 2 && sd < 0.0) {
     h.branch = 1, h.Tstar = Te;  // two stored points only: nested loops lose memory
   }
+  // Slip limit of the branch and the distance travelled along it (loading from 0, unloading
+  // from T*, reloading from T**): theta^3 = 1 - w / C at fixed N.
+  const double C = h.branch == 0 ? L : 2.0 * L;
+  auto w = [&] { return h.branch == 0 ? s * Te : (h.branch == 1 ? s * (h.Tstar - Te) : s * (Te - h.Tstar2)); };
+  const bool guard = dN > 0.0 && kt0 * dd_norm < mdN;  // the normal increment dominates
   double th = 1.0;
-  if (dN > 0.0 && kt0 * dd_norm < mdN) {
-    // Guard: the normal increment dominates, nothing slips.
-    Te += kt0 * dde;
-    h.Tstar += s * mdN;
-    h.Tstar2 -= s * mdN;
-  } else {
-    double th3;
-    if (h.branch == 0)
-      th3 = 1.0 - (s * Te + mdN) / L;
-    else if (h.branch == 1)
-      th3 = 1.0 - (s * (h.Tstar - Te) + 2.0 * mdN) / (2.0 * L);
-    else
-      th3 = 1.0 - (s * (Te - h.Tstar2) + 2.0 * mdN) / (2.0 * L);
+  if (!guard) {
+    double th3 = 1.0 - (w() + (h.branch == 0 ? mdN : 2.0 * mdN)) / C;
     th3 = th3 < 0.0 ? 0.0 : (th3 > 1.0 ? 1.0 : th3);
     th = cbrt_nonneg(th3);
-    // Stage 1 (normal increment at fixed stick radius): s (-1)^k mu dN (1 - theta); the
-    // turning points move with the slip limit (§2.2, stage-1 argument).
+  }
+  // Turning points move with the slip limit (§2.2, stage-1 argument).
+  h.Tstar += s * mdN;
+  h.Tstar2 -= s * mdN;
+  if (guard) {
+    Te += kt0 * dde;  // nothing slips
+  } else {
+    // Stage 1 (normal increment at fixed stick radius): s (-1)^k mu dN (1 - theta).
     Te += (h.branch == 1 ? -s : s) * mdN * (1.0 - th);
-    h.Tstar += s * mdN;
-    h.Tstar2 -= s * mdN;
     // Stage 2 (Cattaneo increment at the new N): dT/ddelta = 8 G* a (1 - w/C)^(1/3) along the
-    // branch (C = mu N loading, 2 mu N un/reloading), integrated exactly over the step from
-    // the state stage 1 left, u1^3 = 1 - w/C: u^(2/3) falls by (2/3) 8 G* a |ddelta| / C. For
-    // small steps this is 8 G* a theta ddelta (the rule above). Starting from stage 1's state,
-    // not from theta, keeps gross sliding exact: a sliding contact whose increment overshoots
-    // the limit stays at mu N instead of being left mu dN theta below it, where the cube root
-    // made the outcome hang on rounding (convergence in dt was erratic, +-0.4% in e_t).
-    const double C = h.branch == 0 ? L : 2.0 * L;
-    const double w = h.branch == 0 ? s * Te : (h.branch == 1 ? s * (h.Tstar - Te) : s * (Te - h.Tstar2));
-    double u3 = 1.0 - w / C;
+    // branch, integrated exactly over the step from the state stage 1 left, u^3 = 1 - w/C:
+    // u^(2/3) falls by (2/3) 8 G* a |ddelta| / C. For small steps this is 8 G* a theta ddelta
+    // (the rule above). Starting from stage 1's state, not from theta, keeps gross sliding
+    // exact: a sliding contact whose increment overshoots the limit stays at mu N instead of
+    // being left mu dN theta below it, where the cube root made the outcome hang on rounding
+    // (convergence in dt was erratic, +-0.4% in e_t).
+    double u3 = 1.0 - w() / C;
     u3 = u3 < 0.0 ? 0.0 : (u3 > 1.0 ? 1.0 : u3);
     const double u = cbrt_nonneg(u3);
     const double x = u * u - (2.0 / 3.0) * kt0 * std::abs(dde) / C;

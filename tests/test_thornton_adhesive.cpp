@@ -40,7 +40,9 @@ TEST(ThorntonAdhesive, NoSlipBeforePeelingAndPeelsAtTc) {
   int k = 0;
   while (!r.h.tangential.peeled && k < 5000) {
     T = Law::compute(r.p, r.g, r.h).tang[1];
-    if (!r.h.tangential.peeled) EXPECT_NEAR(T, (k + 1) * 1e-3 * Tc, 1e-9 * Tc);
+    if (!r.h.tangential.peeled) {
+      EXPECT_NEAR(T, (k + 1) * 1e-3 * Tc, 1e-9 * Tc);
+    }
     ++k;
   }
   EXPECT_NEAR(k * 1e-3, 1.0, 2e-3);
