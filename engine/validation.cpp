@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -716,8 +717,10 @@ void energy_conservation(Rows& rows) {
 }
 
 // Reference impact: the paper's scale, R = 0.3 mm sphere on the paper's wall, 1 m/s at 30 deg
-// (sliding, then micro-slip); outcomes at dt = 0.2, 0.1, 0.05, 0.025 and 0.0125 dt_Rayleigh.
-// The contact lasts only ~7 dt_R (2.16 us), 36 steps at 0.2 dt_R.
+// (sliding, then micro-slip with a reversal, then sliding again); outcomes at dt = 0.2, 0.1,
+// 0.05, 0.025 and 0.0125 dt_Rayleigh. The contact lasts only ~7 dt_R (2.16 us), 36 steps at
+// 0.2 dt_R. The touch falls at a fixed fraction of a step (gap 0.5 V dt); the same impact with
+// the touch 0.1 and 0.9 of a step later shows how much of the change is the grid's phase.
 void convergence(Rows& rows) {
   struct L {
     const char *normal, *tangential;
@@ -732,47 +735,55 @@ void convergence(Rows& rows) {
     m.restitution = law.e;
     const double R = 0.3e-3, V = 1.0, th = 30 * M_PI / 180;
     const double dtR = physics::rayleigh_time_step(m, R);
-    double out[5][3];
-    for (int k = 0; k < 5; ++k) {
+    auto impact = [&](double f, double gap_steps) {
       Impact im;
       im.wall = true;
       im.mats = {m, kPaperWall};
       im.wall_material = 1;
       im.b0 = {R, Vec3(-V * std::cos(th), V * std::sin(th), 0), Vec3::Zero(), 0};
       im.normal = law.normal, im.tangential = law.tangential;
-      im.dt = fr[k] * dtR;
-      im.gap = 0.5 * V * im.dt;
+      im.dt = f * dtR;
+      im.gap = gap_steps * V * im.dt;
       const ImpactOut r = run_impact(im);
-      out[k][0] = r.v0[0] / (V * std::cos(th));
-      out[k][1] = r.v0[1] / (V * std::sin(th));
-      out[k][2] = r.t_contact;
+      return std::array<double, 3>{r.v0[0] / (V * std::cos(th)), r.v0[1] / (V * std::sin(th)), r.t_contact};
+    };
+    double out[5][3];
+    for (int k = 0; k < 5; ++k) {
+      const auto o = impact(fr[k], 0.5);
+      for (int q = 0; q < 3; ++q) out[k][q] = o[q];
     }
     const std::string c = std::string("convergence_") + law.normal + "+" + law.tangential;
-    // The criterion, 0.2 -> 0.1 dt_R. Known limitation, not gated: the tangential
-    // outcome of every tangential law converges at first order (the switches between sliding,
-    // the normal-dominated guard and the M&D branches fall inside a step), which over a
-    // 36-step contact leaves 0.1-0.5% between 0.2 and 0.1 dt_R; the linear spring-dashpot also
-    // in its normal outcome (the damping force jumps to c|v_n| at first touch). The rows after
-    // these show the order and where 0.1% is met.
+    // The criterion, 0.2 -> 0.1 dt_R. The tangential laws integrate their history at
+    // second order (Strang steps; M&D turning points located inside the step), which leaves
+    // 0.05-0.09% here. Known limitation, not gated: the linear spring-dashpot converges at
+    // first order (its damping force jumps to c|v_n| at first touch, inside a step, and acts
+    // on the half-step velocity): 0.1-0.6% between 0.2 and 0.1 dt_R.
     const bool lsd = std::string(law.normal) == "linear_spring_dashpot";
     rows.push_back(near(c, "normal_restitution (dt/2 vs dt)", out[1][0], out[0][0], 1e-3));
     rows.back().gated = !lsd;
     rows.push_back(near(c, "tangential_restitution (dt/2 vs dt)", out[1][1], out[0][1], 1e-3));
-    rows.back().gated = false;
+    rows.back().gated = !lsd;
     rows.push_back(near(c, "contact_time_s (dt/2 vs dt)", out[1][2], out[0][2], 1e-3));
     rows.back().gated = !lsd;
-    // Observed order of the tangential restitution from 0.1, 0.05 and 0.025 dt_R: at least 1
-    // (first order; the no-slip spring shows ~1.3), and the 0.1% criterion met from 0.025 dt_R.
-    // Not gated: the order of jkr + mindlin_noslip (its differences are below 1e-3 and not
-    // monotone: the JKR bond snaps in at a finite force inside a step), and the spring-dashpot's
-    // 0.1% row (first order with a larger constant: 0.13% at 0.025 -> 0.0125 dt_R).
-    const bool jkr_ns = std::string(law.normal) == "jkr" && std::string(law.tangential) == "mindlin_noslip";
+    // Measured, not gated: the same criterion with the touch at other fractions of the step
+    // (the no-slip spring reaches 0.11-0.13% at some phases: its second-order error at
+    // 0.2 dt_R, 15 steps per period of the tangential vibration, depends on the phase).
+    double worst = 0;
+    for (double gap : {0.1, 0.9}) {
+      const auto a = impact(fr[0], gap), b = impact(fr[1], gap);
+      worst = std::max(worst, std::abs(a[1] - b[1]) / std::abs(b[1]));
+    }
+    rows.push_back(at_most(c, "tangential_restitution dt/2 vs dt, worst of touch 0.1 and 0.9 step later (rel)", 1e-3, worst, 0.0));
+    rows.back().gated = false;
+    // Observed order of the tangential restitution from 0.1, 0.05 and 0.025 dt_R (measured, not
+    // gated: with the history integrated at second order the differences, 1e-4 and below, are
+    // set by the guard and Masing switches and are not monotone), and the 0.1% criterion at the
+    // finest pair.
     const double d1 = std::abs(out[1][1] - out[2][1]), d2 = std::abs(out[2][1] - out[3][1]);
     const double order = d2 > 0 ? std::log2(d1 / d2) : 99.0;
     rows.push_back(at_least(c, "tangential_restitution convergence order (0.1-0.025 dt_R)", 0.9, order, 0.0));
-    rows.back().gated = !jkr_ns;
+    rows.back().gated = false;
     rows.push_back(near(c, "tangential_restitution (0.0125 vs 0.025 dt_R)", out[3][1], out[4][1], 1e-3));
-    rows.back().gated = !lsd;
   }
 }
 

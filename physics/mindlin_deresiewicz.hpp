@@ -2,23 +2,35 @@
 // Mindlin & Deresiewicz (1953, J Appl Mech 20:327) tangential force with micro-slip and loading
 // history, in the incremental form of Thornton & Yin (1991, Powder Technol 65:153) and Thornton
 // (1999), as specified in contact-physics.md §2.2 (rules derived and checked there against an
-// exact MDR spring bed; the constant-N forms confirmed in MercuryDPM and ParaEllip3d):
+// exact MDR spring bed; the constant-N forms confirmed in MercuryDPM and ParaEllip3d). In the
+// limit of small steps the rules are the rate equations
 //   dT = 8 G* a theta ddelta + s (-1)^k mu dN (1 - theta),   k = 0 loading, 1 unloading, 2 reloading
-//   loading:   theta^3 = 1 - (s T + mu dN) / (mu N)
-//   unloading: theta^3 = 1 - (s (T* - T) + 2 mu dN) / (2 mu N)
-//   reloading: theta^3 = 1 - (s (T - T**) + 2 mu dN) / (2 mu N)
-// with N the normal force at the end of the step, dN = N - N_prev, T the force at the start of
-// the step, T* and T** the turning points before this step's update T* += s mu dN,
-// T** -= s mu dN. Masing: reloading past T* -> loading; unloading past -T* -> loading in the
-// opposite direction. Guard (first touch / normal-dominated steps, §2.2 pitfall 1): if dN > 0 and
+//   theta^3 = 1 - w / C:  loading w = s T, C = mu N;  unloading w = s (T* - T), reloading
+//   w = s (T - T**), C = 2 mu N;  dT* = s mu dN, dT** = -s mu dN (turning points move with the
+//   slip limit).
+// Masing: reloading past T* -> loading; unloading past -T* -> loading in the opposite
+// direction. Guard (first touch / normal-dominated steps, §2.2 pitfall 1): if dN > 0 and
 // |ddelta| < mu dN / (8 G* a) nothing slips and dT = 8 G* a ddelta. Sliding at |T| = mu N.
 // No a/a_prev rescaling: the dN term already handles a falling N (§2.2 pitfall 2).
+// Time integration (ours; Thornton's printed step, theta^3 = 1 - (w + mu dN)/C applied once,
+// converges at first order, 0.5% in e_t at 0.2 dt_R): each step is a Strang splitting
+// A(1/2) B A(1/2) of the two exact sub-flows, A = the tangential increment at fixed N (Cattaneo:
+// theta^2 falls by (2/3) 8 G* a |ddelta| / C) and B = the normal increment at fixed delta
+// ((1 - theta^2) N^(2/3) is constant on the loading branch, (1/2 - theta^2) N^(2/3) on the
+// others: the rate equations integrated in closed form), with a ~ N^(1/3) (Hertz, and
+// Thornton's peeled radius for N + 2 Nc). A reversal inside a step is located by linear
+// interpolation of the last two increments and the turning point corrected by what T and the
+// slip limit did between the reversal and the step's start. A first loaded step (from N = 0)
+// takes the self-similar onset T = min(mu N, (2/3) f 8 G* a |ddelta|), f the in-contact fraction
+// of the step (a ~ sqrt(t) from touch). Second order in dt except at the guard and Masing
+// switches.
 // 3D (§2.2 caveat, §2.3): the scalar rules act along a loading axis e, set by the first
 // displacement and re-set to the force direction whenever the contact slides; T and e are
 // rotated into the current tangent plane each step (magnitude preserved, Luding 2008 eq. 17).
 // The part of ddelta normal to e adds 8 G* a theta ddelta_perp elastically. Exact for collinear
 // loading (quasi-2D, in-plane oblique impacts), an approximation for non-collinear 3D paths.
 // Quasi-2D runs use md_step_planar: the same rules on signed components along the tangent line.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 
@@ -36,6 +48,7 @@ struct MdState {
   double Tstar2 = 0;      // T**: last turning point on the unloading branch, along e (N)
   int32_t branch = 0;     // k: 0 loading, 1 unloading, 2 reloading
   int32_t sign = 1;       // s: current loading direction along e (+1 / -1)
+  double dd_prev = 0;     // last step's tangential displacement increment along e (m)
   template <class V> void visit(V&& v) {
     v("tangential_force_x", T[0], "N");
     v("tangential_force_y", T[1], "N");
@@ -47,6 +60,7 @@ struct MdState {
     v("md_turning_force_2", Tstar2, "N");
     v("md_branch", branch, "1");
     v("md_sign", sign, "1");
+    v("md_increment_prev", dd_prev, "m");
   }
 };
 
@@ -81,55 +95,83 @@ inline double tangential_spring_energy(const Vec3& T, double Gstar, double a) {
   return a > 0.0 ? T.squaredNorm() / (16.0 * Gstar * a) : 0.0;
 }
 
-// The scalar M&D rules along the loading axis e for one step: Te = T.e at the start of the
-// step, dde = ddelta.e; updates branch, turning points and Masing transitions in h and
-// returns theta (1 on guard steps), which also scales the elastic part normal to e.
-inline double md_axis_step(double L, double kt0, double mdN, double dN, double dd_norm,
-                           double dde, double& Te, MdState& h) {
+// One step of the no-slip spring dT = 8 G* a ddelta whose force is scaled by a/a_prev while a
+// shrinks (Thornton, Cummins & Cleary 2013, Powder Technol 233:30, eq. 18b), as a Strang
+// splitting: half the scaling, the increment at the step's mean radius, the other half (second
+// order in dt; scaling then incrementing at a is first order). a_prev = 0: first step.
+inline Vec3 noslip_spring_step(const Vec3& T, double Gstar, double a, double a_prev,
+                               const Vec3& ddelta) {
+  const double r = (a_prev > 0.0 && a < a_prev) ? std::sqrt(a / a_prev) : 1.0;
+  const double am = a_prev > 0.0 ? 0.5 * (a + a_prev) : a;
+  return r * (r * T + (8.0 * Gstar * am) * ddelta);
+}
+
+// The scalar M&D rules along the loading axis e for one step: L = mu N and kt1 = 8 G* a at the
+// step's end, mdN = mu dN, Te = T.e at the step's start, dde = ddelta.e, onset = in-contact
+// fraction of the step. Updates branch, turning points and Masing transitions in h; returns
+// theta at the step's end (1 on guard steps) and in kt the step's mean stiffness 8 G* a, which
+// the caller applies to the part of ddelta normal to e.
+inline double md_axis_step(double L, double kt1, double mdN, double dN, double dd_norm,
+                           double dde, double onset, double& Te, double& kt, MdState& h) {
   const double s = h.sign;
-  // Branch from the direction of the increment relative to s. Done also on guard steps, so a
-  // reversal during a normal-dominated step stores its true turning point (else T* would be
-  // taken later, at a dt-dependent point past the reversal).
+  const double L0 = L - mdN;  // slip limit at the step's start
+  const double rho = L0 > 0.0 ? cbrt_nonneg((L0 / L) * (L0 / L)) : 0.0;  // (N0 / N)^(2/3)
+  const double kt0 = kt1 * std::sqrt(rho);                                // a ~ N^(1/3)
+  kt = 0.5 * (kt0 + kt1);
+  const bool guard = dN > 0.0 && kt * dd_norm < mdN;  // the normal increment dominates
+  auto w_of = [&](int k) { return k == 0 ? s * Te : (k == 1 ? s * (h.Tstar - Te) : s * (Te - h.Tstar2)); };
+  auto C_of = [&](int k, double Lk) { return k == 0 ? Lk : 2.0 * Lk; };
+  // Branch from the direction of the increment relative to s, also on guard steps. The
+  // reversal time, phi steps after the previous step's midpoint (linear interpolation of the
+  // increments), is (phi - 1/2) dt after the step's start; until then T moved at
+  // s mu dN (1 - theta) / dt (0 on guard steps, theta = 1) and T* at s mu dN / dt, so the
+  // turning point is moved back by s theta mu dN (phi - 1/2) (T** forward by as much).
   const double sd = s * dde;
-  if (h.branch == 0 && sd < 0.0) {
-    h.branch = 1, h.Tstar = Te;
-  } else if (h.branch == 1 && sd > 0.0) {
-    h.branch = 2, h.Tstar2 = Te;
-  } else if (h.branch == 2 && sd < 0.0) {
-    h.branch = 1, h.Tstar = Te;  // two stored points only: nested loops lose memory
+  const int next = (h.branch != 1 && sd < 0.0) ? 1 : ((h.branch == 1 && sd > 0.0) ? 2 : h.branch);
+  if (next != h.branch) {
+    double shift = 0.0;
+    if (h.dd_prev * dde < 0.0) {
+      const double phi = h.dd_prev / (h.dd_prev - dde);
+      double thr = 1.0;
+      if (!guard && L0 > 0.0) {
+        const double t3 = 1.0 - w_of(h.branch) / C_of(h.branch, L0);
+        thr = cbrt_nonneg(t3 < 0.0 ? 0.0 : (t3 > 1.0 ? 1.0 : t3));
+      }
+      shift = thr * mdN * (phi - 0.5);
+    }
+    if (next == 1) h.Tstar = Te - s * shift;  // two stored points only: nested loops lose memory
+    else h.Tstar2 = Te + s * shift;
+    h.branch = next;
   }
-  // Slip limit of the branch and the distance travelled along it (loading from 0, unloading
-  // from T*, reloading from T**): theta^3 = 1 - w / C at fixed N.
-  const double C = h.branch == 0 ? L : 2.0 * L;
-  auto w = [&] { return h.branch == 0 ? s * Te : (h.branch == 1 ? s * (h.Tstar - Te) : s * (Te - h.Tstar2)); };
-  const bool guard = dN > 0.0 && kt0 * dd_norm < mdN;  // the normal increment dominates
-  double th = 1.0;
-  if (!guard) {
-    double th3 = 1.0 - (w() + (h.branch == 0 ? mdN : 2.0 * mdN)) / C;
-    th3 = th3 < 0.0 ? 0.0 : (th3 > 1.0 ? 1.0 : th3);
-    th = cbrt_nonneg(th3);
-  }
-  // Turning points move with the slip limit (§2.2, stage-1 argument).
+  // The turning points move with the slip limit over the whole step.
   h.Tstar += s * mdN;
   h.Tstar2 -= s * mdN;
-  if (guard) {
-    Te += kt0 * dde;  // nothing slips
+  double th = 1.0;
+  if (!(L0 > 0.0)) {
+    // First loaded step: the self-similar onset (N ~ t^(3/2), delta_t ~ t from touch).
+    const double T1 = (2.0 / 3.0) * onset * kt1 * std::abs(dde);
+    Te = (dde < 0.0 ? -1.0 : 1.0) * (T1 < L ? T1 : L);
+  } else if (guard) {
+    Te += kt * dde;  // nothing slips
   } else {
-    // Stage 1 (normal increment at fixed stick radius): s (-1)^k mu dN (1 - theta).
-    Te += (h.branch == 1 ? -s : s) * mdN * (1.0 - th);
-    // Stage 2 (Cattaneo increment at the new N): dT/ddelta = 8 G* a (1 - w/C)^(1/3) along the
-    // branch, integrated exactly over the step from the state stage 1 left, u^3 = 1 - w/C:
-    // u^(2/3) falls by (2/3) 8 G* a |ddelta| / C. For small steps this is 8 G* a theta ddelta
-    // (the rule above). Starting from stage 1's state, not from theta, keeps gross sliding
-    // exact: a sliding contact whose increment overshoots the limit stays at mu N instead of
-    // being left mu dN theta below it, where the cube root made the outcome hang on rounding
-    // (convergence in dt was erratic, +-0.4% in e_t).
-    double u3 = 1.0 - w() / C;
-    u3 = u3 < 0.0 ? 0.0 : (u3 > 1.0 ? 1.0 : u3);
-    const double u = cbrt_nonneg(u3);
-    const double x = u * u - (2.0 / 3.0) * kt0 * std::abs(dde) / C;
-    const double u1 = x > 0.0 ? x * std::sqrt(x) : 0.0;
-    Te += (dde > 0.0 ? 1.0 : (dde < 0.0 ? -1.0 : 0.0)) * C * (u3 - u1);
+    // w and theta at the step's start (turning points as they were).
+    const double Ts0 = h.Tstar - s * mdN, Ts20 = h.Tstar2 + s * mdN;
+    const double w0 = h.branch == 0 ? s * Te : (h.branch == 1 ? s * (Ts0 - Te) : s * (Te - Ts20));
+    const double C0 = C_of(h.branch, L0), C1 = C_of(h.branch, L);
+    double t3 = 1.0 - w0 / C0;
+    t3 = t3 < 0.0 ? 0.0 : (t3 > 1.0 ? 1.0 : t3);
+    const double th0 = cbrt_nonneg(t3);
+    const double q = std::abs(dde) / 3.0;  // (2/3) x half the increment
+    double t2 = th0 * th0 - q * kt0 / C0;   // A(1/2) at N0
+    t2 = t2 > 0.0 ? t2 : 0.0;
+    const double off = h.branch == 0 ? 1.0 : 0.5;
+    t2 = off + (t2 - off) * rho;             // B: N0 -> N
+    t2 = t2 < 0.0 ? 0.0 : (t2 > 1.0 ? 1.0 : t2);
+    t2 -= q * kt1 / C1;                      // A(1/2) at N
+    t2 = t2 > 0.0 ? t2 : 0.0;
+    th = std::sqrt(t2);
+    const double w1 = C1 * (1.0 - t2 * th);  // theta^3 = 1 - w / C at the step's end
+    Te = h.branch == 0 ? s * w1 : (h.branch == 1 ? h.Tstar - s * w1 : h.Tstar2 + s * w1);
   }
   // Masing transitions.
   if (h.branch == 2 && s * Te >= s * h.Tstar) {
@@ -143,7 +185,7 @@ inline double md_axis_step(double L, double kt0, double mdN, double dN, double d
 // One step of the M&D rules. N, dN: the normal load entering the rules (N + 2 Nc after peeling
 // in Thornton's adhesive model), a: the contact radius that goes with it. Returns T on i.
 inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, const Vec3& n,
-                    const Vec3& ddelta, MdState& h) {
+                    const Vec3& ddelta, double onset, MdState& h) {
   const double L = mu * N;  // slip limit
   if (!(L > 0.0) || !(a > 0.0)) {
     h = MdState{};
@@ -161,9 +203,9 @@ inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, cons
   Vec3 Tp = h.T - Te * h.e;
   const double dde = ddelta.dot(h.e);
   const Vec3 ddp = ddelta - dde * h.e;
-  const double kt0 = 8.0 * Gstar * a;
-  const double th = md_axis_step(L, kt0, mu * dN, dN, dd_norm, dde, Te, h);
-  Tp += kt0 * th * ddp;
+  double kt;
+  const double th = md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, dd_norm, dde, onset, Te, kt, h);
+  Tp += kt * th * ddp;
   Vec3 T = Te * h.e + Tp;
   const double Tm = T.norm();
   if (Tm >= L) {
@@ -173,13 +215,14 @@ inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, cons
     h.sign = 1, h.branch = 0, h.Tstar = h.Tstar2 = 0.0;
   }
   h.T = T;
+  h.dd_prev = ddelta.dot(h.e);
   return T;
 }
 
 // Quasi-2D md_step (n, ddelta, T, e in the xy-plane): the same rules with every vector reduced
 // to its signed component along t = (-n_y, n_x, 0); nothing lies normal to e.
 inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double a, const Vec3& n,
-                           const Vec3& ddelta, MdState& h) {
+                           const Vec3& ddelta, double onset, MdState& h) {
   const double L = mu * N;
   if (!(L > 0.0) || !(a > 0.0)) {
     h = MdState{};
@@ -200,7 +243,8 @@ inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double 
   }
   double Te = Tt * es;
   const double dde = dd * es;
-  md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, std::abs(dd), dde, Te, h);
+  double kt;
+  md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, std::abs(dd), dde, onset, Te, kt, h);
   if (std::abs(Te) >= L) {  // gross sliding, as in md_step
     if (Te < 0.0) es = -es;
     Te = L;
@@ -208,14 +252,21 @@ inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double 
   }
   h.e = es * t;
   h.T = (Te * es) * t;
+  h.dd_prev = dd * es;
   return h.T;
 }
 
 // md_step for the engine's dimension (planar: quasi-2D).
 inline Vec3 md_step_for(bool planar, double Gstar, double mu, double N, double dN, double a,
-                        const Vec3& n, const Vec3& ddelta, MdState& h) {
-  return planar ? md_step_planar(Gstar, mu, N, dN, a, n, ddelta, h)
-                : md_step(Gstar, mu, N, dN, a, n, ddelta, h);
+                        const Vec3& n, const Vec3& ddelta, double onset, MdState& h) {
+  return planar ? md_step_planar(Gstar, mu, N, dN, a, n, ddelta, onset, h)
+                : md_step(Gstar, mu, N, dN, a, n, ddelta, onset, h);
+}
+
+// Fraction of the step during which a contact that is approaching at vn (< 0) has existed,
+// from its overlap: min(1, alpha / (-vn dt)); 1 when not approaching.
+inline double onset_fraction(const ContactGeom& g) {
+  return g.vn < 0.0 ? std::min(1.0, g.overlap / (-g.vn * g.dt)) : 1.0;
 }
 
 struct MindlinDeresiewicz {
@@ -231,7 +282,8 @@ struct MindlinDeresiewicz {
   // Returns the tangential force on i (friction drags i along with j: ddelta = vt dt).
   static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr,
                       History& h) {
-    return md_step_for(g.planar, p.Gstar, p.mu, nr.N, nr.dN, nr.a, g.n, g.vt * g.dt, h.md);
+    return md_step_for(g.planar, p.Gstar, p.mu, nr.N, nr.dN, nr.a, g.n, g.vt * g.dt,
+                       onset_fraction(g), h.md);
   }
   // |T|^2 / (2 k_t) with the initial stiffness k_t = 8 G* a: a lower bound of the M&D spring's
   // energy (micro-slip softens it), good enough for the energy guard (J).

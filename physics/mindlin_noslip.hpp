@@ -2,14 +2,15 @@
 // No-slip Mindlin tangential spring with a Coulomb cap (Mindlin 1949; contact-physics.md §2.1):
 // k_t = 8 G* a, incremental dT = k_t * v_t * dt (the force on i drags i along with j),
 // |T| <= mu N (mu (N + 2 Nc) with adhesion). Unloading correction of Thornton, Cummins & Cleary (2013, Powder Technol
-// 233:30, eq. 18b): T <- T a/a_prev when a < a_prev, applied before the increment.
+// 233:30, eq. 18b): T <- T a/a_prev when a < a_prev; with the increment, one Strang step
+// (noslip_spring_step: second order in dt).
 // The stored T is kept in the tangent plane by projection with magnitude preserved
 // (Luding 2008, Granular Matter 10:235, eq. 17).
 #include <cmath>
 
 #include "physics/contact_geometry.hpp"
 #include "physics/material.hpp"
-#include "physics/mindlin_deresiewicz.hpp"  // into_tangent, tangential_spring_energy
+#include "physics/mindlin_deresiewicz.hpp"  // into_tangent, noslip_spring_step, tangential_spring_energy
 
 namespace granaria::physics {
 
@@ -34,9 +35,8 @@ struct MindlinNoSlip {
   static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr,
                       History& h) {
     // The stored force, rotated into the current tangent plane with its magnitude.
-    Vec3 T = into_tangent(h.T, g.n, g.planar);
-    if (h.a_prev > 0.0 && nr.a < h.a_prev) T *= nr.a / h.a_prev;
-    T += (8.0 * p.Gstar * nr.a * g.dt) * g.vt;
+    Vec3 T = noslip_spring_step(into_tangent(h.T, g.n, g.planar), p.Gstar, nr.a, h.a_prev,
+                                g.vt * g.dt);
     // Coulomb cap; with JKR adhesion mu (N + 2 Nc) (Thornton 1991; LAMMPS/Lethe jkr), Nc = 0
     // without adhesion.
     const double cap = p.mu * (nr.N + 2.0 * nr.Nc);

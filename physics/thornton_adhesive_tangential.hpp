@@ -4,7 +4,8 @@
 // (contact-physics.md §4):
 // 1. Peeling (not yet peeled): no slip, dT = 8 G* a ddelta with a the JKR radius of the normal
 //    law; the stored T is scaled by a/a_prev when a shrinks (Thornton, Cummins & Cleary 2013
-//    eq. 18b), so the no-slip spring creates no energy when the contact unloads.
+//    eq. 18b), so the no-slip spring creates no energy when the contact unloads (Strang form,
+//    noslip_spring_step).
 // 2. Peeling is complete when |T| reaches T_c = 4 sqrt((N Nc + Nc^2) G*/E*), where the
 //    Savkoor-Briggs root a^3 = 3R*/(4E*) [N + 2Nc + sqrt(4 N Nc + 4 Nc^2 - T^2 E*/(4 G*))]
 //    vanishes (Griffith balance with k_t = 8 G* a; derived in §4, Thornton's printed notation
@@ -54,9 +55,7 @@ struct ThorntonAdhesiveTangential {
     const Vec3 dd = g.vt * g.dt;
     const double Neff = nr.N + 2.0 * nr.Nc;
     if (h.peeled == 0) {
-      Vec3 T = into_tangent(h.md.T, g.n, g.planar);
-      if (h.a_prev > 0.0 && nr.a < h.a_prev) T *= nr.a / h.a_prev;
-      T += (8.0 * p.Gstar * nr.a) * dd;
+      Vec3 T = noslip_spring_step(into_tangent(h.md.T, g.n, g.planar), p.Gstar, nr.a, h.a_prev, dd);
       h.a_prev = nr.a;
       const double Tm = T.norm();
       if (Tm < peeling_force(p, nr.N, nr.Nc) || Tm == 0.0) {
@@ -73,7 +72,7 @@ struct ThorntonAdhesiveTangential {
       return T;
     }
     const double aeff = cbrt_nonneg(3.0 * g.Rstar * Neff / (4.0 * p.Estar));
-    return md_step_for(g.planar, p.Gstar, p.mu, Neff, nr.dN, aeff, g.n, dd, h.md);
+    return md_step_for(g.planar, p.Gstar, p.mu, Neff, nr.dN, aeff, g.n, dd, 1.0, h.md);
   }
   // |T|^2 / (2 k_t), k_t = 8 G* a with the JKR radius (J).
   static double energy(const Params& p, const NormalResult& nr, const History& h) {

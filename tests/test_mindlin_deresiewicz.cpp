@@ -98,5 +98,9 @@ TEST(MindlinDeresiewicz, ReversalUnderGuardStoresTrueTurningPoint) {
   const double Tturn = r.h.md.T[1];
   r.step(1.5, Vec3(0, -1e-12, 0));  // N rises a lot, tiny reverse displacement: guard
   EXPECT_EQ(r.h.md.branch, 1);
-  EXPECT_NEAR(r.h.md.Tstar, Tturn + 0.3 * 0.5, 1e-12);  // T* moved by s mu dN
+  // Increments 1e-8 then -1e-12: the reversal lies phi = 1e-8 / (1e-8 + 1e-12) steps after the
+  // last step's midpoint, phi - 1/2 into this one; T did not move before it (guard) and T*
+  // moves with s mu dN only for the rest of the step.
+  const double phi = 1e-8 / (1e-8 + 1e-12);
+  EXPECT_NEAR(r.h.md.Tstar, Tturn + 0.3 * 0.5 * (1.5 - phi), 1e-12);
 }
