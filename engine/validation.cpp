@@ -753,27 +753,21 @@ void convergence(Rows& rows) {
       for (int q = 0; q < 3; ++q) out[k][q] = o[q];
     }
     const std::string c = std::string("convergence_") + law.normal + "+" + law.tangential;
-    // The criterion, 0.2 -> 0.1 dt_R. The tangential laws integrate their history at
-    // second order (Strang steps; M&D turning points located inside the step), which leaves
-    // 0.05-0.09% here. Known limitation, not gated: the linear spring-dashpot converges at
-    // first order (its damping force jumps to c|v_n| at first touch, inside a step, and acts
-    // on the half-step velocity): 0.1-0.6% between 0.2 and 0.1 dt_R.
-    const bool lsd = std::string(law.normal) == "linear_spring_dashpot";
+    // The criterion, 0.2 -> 0.1 dt_R. Every law integrates its history at second
+    // order (Strang steps, M&D turning points and the spring-dashpot's jumps located inside the
+    // step), which leaves 0.04-0.09% here.
     rows.push_back(near(c, "normal_restitution (dt/2 vs dt)", out[1][0], out[0][0], 1e-3));
-    rows.back().gated = !lsd;
     rows.push_back(near(c, "tangential_restitution (dt/2 vs dt)", out[1][1], out[0][1], 1e-3));
-    rows.back().gated = !lsd;
     rows.push_back(near(c, "contact_time_s (dt/2 vs dt)", out[1][2], out[0][2], 1e-3));
-    rows.back().gated = !lsd;
-    // Measured, not gated: the same criterion with the touch at other fractions of the step
-    // (the no-slip spring reaches 0.11-0.13% at some phases: its second-order error at
-    // 0.2 dt_R, 15 steps per period of the tangential vibration, depends on the phase).
+    // Measured, not gated: the same criterion with the touch at other fractions of the step.
+    // Second-order errors with 36 steps per contact (15 per period of the stiff tangential
+    // vibration) still depend on the grid's phase; some phases exceed 0.1%.
     double worst = 0;
-    for (double gap : {0.1, 0.9}) {
+    for (double gap : {0.1, 0.3, 0.7, 0.9}) {
       const auto a = impact(fr[0], gap), b = impact(fr[1], gap);
       worst = std::max(worst, std::abs(a[1] - b[1]) / std::abs(b[1]));
     }
-    rows.push_back(at_most(c, "tangential_restitution dt/2 vs dt, worst of touch 0.1 and 0.9 step later (rel)", 1e-3, worst, 0.0));
+    rows.push_back(at_most(c, "tangential_restitution dt/2 vs dt, worst of touch 0.1/0.3/0.7/0.9 step later (rel)", 1e-3, worst, 0.0));
     rows.back().gated = false;
     // Observed order of the tangential restitution from 0.1, 0.05 and 0.025 dt_R (measured, not
     // gated: with the history integrated at second order the differences, 1e-4 and below, are

@@ -26,6 +26,17 @@ struct NormalResult {
   double kn = 0;        // tangent normal stiffness dN/dalpha (N/m)
   double Nc = 0;        // JKR pull-off force (N); 0 without adhesion
   double dN = 0;        // N - N_prev (N), for Mindlin-Deresiewicz
+  // First step of a contact only (else 0): the contact radius averaged over the step, counting
+  // 0 before the touch (m): f (2/3) a when a ~ sqrt(alpha) grows from 0 (Hertz, spring-dashpot),
+  // f a when the radius is finite at once (JKR), f = onset_fraction. The tangential laws' first
+  // increment is 8 G* a_onset ddelta (the self-similar onset).
+  double a_onset = 0;
 };
+
+// Fraction of the step during which a contact now at overlap alpha, approaching at vn (< 0),
+// has existed: min(1, alpha / (-vn dt)); 1 when not approaching.
+inline double onset_fraction(const ContactGeom& g) {
+  return g.vn < 0.0 && g.overlap > 0.0 ? (g.overlap < -g.vn * g.dt ? g.overlap / (-g.vn * g.dt) : 1.0) : 1.0;
+}
 
 }  // namespace granaria::physics

@@ -31,6 +31,7 @@ struct HertzNormal {
     r.N = 4.0 * p.Estar * r.a * r.a * r.a / (3.0 * g.Rstar);
     r.kn = 2.0 * p.Estar * r.a;
     r.dN = r.N - h.N_prev;
+    if (h.N_prev == 0.0) r.a_onset = (2.0 / 3.0) * onset_fraction(g) * r.a;  // a ~ sqrt(t)
     h.N_prev = r.N;
     return r;
   }

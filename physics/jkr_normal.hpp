@@ -101,10 +101,12 @@ struct JkrNormal {
       r.N = 4.0 * p.Estar * r.a * r.a * r.a / (3.0 * g.Rstar);
       r.kn = 2.0 * p.Estar * r.a;
       r.dN = r.N - h.N_prev;
+      if (h.N_prev == 0.0) r.a_onset = (2.0 / 3.0) * onset_fraction(g) * r.a;  // a ~ sqrt(t)
       h.N_prev = r.N;
       return r;
     }
-    if (h.bonded == 0) {
+    const bool first = h.bonded == 0;
+    if (first) {
       if (alpha <= 0.0) return r;  // approaching: no force, no snap-in
       h.bonded = 1;                // first touch
     } else if (alpha < 0.0 && alpha < separation_overlap(p, g.Rstar)) {
@@ -121,6 +123,7 @@ struct JkrNormal {
     // separation and is not used by any consumer of kn.
     r.kn = 2.0 * p.Estar * a;
     r.dN = r.N - h.N_prev;
+    if (first) r.a_onset = onset_fraction(g) * a;  // the radius snaps in at the touch
     h.N_prev = r.N;
     return r;
   }

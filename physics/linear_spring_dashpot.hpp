@@ -9,6 +9,12 @@
 // to become slightly tensile near the end of the contact (not clamped; clamping at N >= 0 would
 // end the contact early and raise e above its input, Chung & Ooi 2011 test 3).
 // The contact radius handed to the tangential law is the geometric a = sqrt(R* alpha).
+// Time integration (ours): the engine hands v_n at the half step; the dashpot takes it at the
+// step, 1.5 v_n - 0.5 v_n,prev (linear extrapolation), and the jumps of c v_n at touch and at
+// separation are weighted by where they fall in the step: the force at step n acts over
+// [n - 1/2, n + 1/2], so a touch f steps before it (f from alpha / |v_n| dt) scales the dashpot
+// by 1/2 + f, and a separation predicted g < 1 steps after it by 1/2 + g. Second order in dt
+// (the half-step v_n and unweighted jumps are first order: 0.6% in e_t from 0.2 to 0.1 dt_R).
 #include <cmath>
 
 #include "physics/contact_geometry.hpp"
@@ -40,9 +46,11 @@ struct LinearSpringDashpot {
   struct History {
     double N_prev = 0;
     double k = 0;  // k_n of this pair (N/m), set at first touch: constant, and a pow() to compute
+    double vn_prev = 0;  // v_n handed in at the previous step (m/s)
     template <class V> void visit(V&& v) {
       v("normal_force_prev", N_prev, "N");
       v("lsd_stiffness", k, "N/m");
+      v("lsd_normal_velocity_prev", vn_prev, "m/s");
     }
   };
   static double detection_range(const Params&, double) { return 0.0; }
@@ -57,10 +65,21 @@ struct LinearSpringDashpot {
     NormalResult r;
     if (g.overlap <= 0.0) return r;
     r.active = true;
-    if (h.k == 0.0) h.k = stiffness(p, g.Rstar, g.mstar);
+    const bool first = h.k == 0.0;
+    if (first) h.k = stiffness(p, g.Rstar, g.mstar);
     const double k = h.k;
     const double c = 2.0 * p.zeta * std::sqrt(k * g.mstar);
-    r.N = k * g.overlap - c * g.vn;
+    const double v = first ? g.vn : 1.5 * g.vn - 0.5 * h.vn_prev;  // v_n at the step
+    double w = 1.0;  // weight of the dashpot in this step's impulse
+    if (first) {
+      const double f = onset_fraction(g);
+      w = 0.5 + f;
+      r.a_onset = (2.0 / 3.0) * f * std::sqrt(g.Rstar * g.overlap);  // a ~ sqrt(t)
+    } else if (v > 0.0 && g.overlap < v * g.dt) {
+      w = 0.5 + g.overlap / (v * g.dt);
+    }
+    h.vn_prev = g.vn;
+    r.N = k * g.overlap - w * c * v;
     r.a = std::sqrt(g.Rstar * g.overlap);
     r.kn = k;
     r.dN = r.N - h.N_prev;

@@ -21,9 +21,9 @@
 // Thornton's peeled radius for N + 2 Nc). A reversal inside a step is located by linear
 // interpolation of the last two increments and the turning point corrected by what T and the
 // slip limit did between the reversal and the step's start. A first loaded step (from N = 0)
-// takes the self-similar onset T = min(mu N, (2/3) f 8 G* a |ddelta|), f the in-contact fraction
-// of the step (a ~ sqrt(t) from touch). Second order in dt except at the guard and Masing
-// switches.
+// takes the self-similar onset T = min(mu N, 8 G* a_onset |ddelta|), a_onset = (2/3) f a for a
+// Hertz radius growing as sqrt(t) from the touch, f the in-contact fraction of the step
+// (NormalResult::a_onset). Second order in dt except at the guard and Masing switches.
 // 3D (§2.2 caveat, §2.3): the scalar rules act along a loading axis e, set by the first
 // displacement and re-set to the force direction whenever the contact slides; T and e are
 // rotated into the current tangent plane each step (magnitude preserved, Luding 2008 eq. 17).
@@ -98,21 +98,22 @@ inline double tangential_spring_energy(const Vec3& T, double Gstar, double a) {
 // One step of the no-slip spring dT = 8 G* a ddelta whose force is scaled by a/a_prev while a
 // shrinks (Thornton, Cummins & Cleary 2013, Powder Technol 233:30, eq. 18b), as a Strang
 // splitting: half the scaling, the increment at the step's mean radius, the other half (second
-// order in dt; scaling then incrementing at a is first order). a_prev = 0: first step.
+// order in dt; scaling then incrementing at a is first order). a_prev = 0: first step, whose
+// mean radius is a_onset (NormalResult).
 inline Vec3 noslip_spring_step(const Vec3& T, double Gstar, double a, double a_prev,
-                               const Vec3& ddelta) {
+                               double a_onset, const Vec3& ddelta) {
   const double r = (a_prev > 0.0 && a < a_prev) ? std::sqrt(a / a_prev) : 1.0;
-  const double am = a_prev > 0.0 ? 0.5 * (a + a_prev) : a;
+  const double am = a_prev > 0.0 ? 0.5 * (a + a_prev) : a_onset;
   return r * (r * T + (8.0 * Gstar * am) * ddelta);
 }
 
 // The scalar M&D rules along the loading axis e for one step: L = mu N and kt1 = 8 G* a at the
 // step's end, mdN = mu dN, Te = T.e at the step's start, dde = ddelta.e, onset = in-contact
-// fraction of the step. Updates branch, turning points and Masing transitions in h; returns
+// stiffness 8 G* a_onset of a first step. Updates branch, turning points and Masing transitions in h; returns
 // theta at the step's end (1 on guard steps) and in kt the step's mean stiffness 8 G* a, which
 // the caller applies to the part of ddelta normal to e.
 inline double md_axis_step(double L, double kt1, double mdN, double dN, double dd_norm,
-                           double dde, double onset, double& Te, double& kt, MdState& h) {
+                           double dde, double kt_onset, double& Te, double& kt, MdState& h) {
   const double s = h.sign;
   const double L0 = L - mdN;  // slip limit at the step's start
   const double rho = L0 > 0.0 ? cbrt_nonneg((L0 / L) * (L0 / L)) : 0.0;  // (N0 / N)^(2/3)
@@ -148,8 +149,8 @@ inline double md_axis_step(double L, double kt1, double mdN, double dN, double d
   h.Tstar2 -= s * mdN;
   double th = 1.0;
   if (!(L0 > 0.0)) {
-    // First loaded step: the self-similar onset (N ~ t^(3/2), delta_t ~ t from touch).
-    const double T1 = (2.0 / 3.0) * onset * kt1 * std::abs(dde);
+    // First loaded step: the self-similar onset (T grows as the stick zone, kt_onset |ddelta|).
+    const double T1 = kt_onset * std::abs(dde);
     Te = (dde < 0.0 ? -1.0 : 1.0) * (T1 < L ? T1 : L);
   } else if (guard) {
     Te += kt * dde;  // nothing slips
@@ -185,7 +186,7 @@ inline double md_axis_step(double L, double kt1, double mdN, double dN, double d
 // One step of the M&D rules. N, dN: the normal load entering the rules (N + 2 Nc after peeling
 // in Thornton's adhesive model), a: the contact radius that goes with it. Returns T on i.
 inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, const Vec3& n,
-                    const Vec3& ddelta, double onset, MdState& h) {
+                    const Vec3& ddelta, double a_onset, MdState& h) {
   const double L = mu * N;  // slip limit
   if (!(L > 0.0) || !(a > 0.0)) {
     h = MdState{};
@@ -204,7 +205,8 @@ inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, cons
   const double dde = ddelta.dot(h.e);
   const Vec3 ddp = ddelta - dde * h.e;
   double kt;
-  const double th = md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, dd_norm, dde, onset, Te, kt, h);
+  const double th =
+      md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, dd_norm, dde, 8.0 * Gstar * a_onset, Te, kt, h);
   Tp += kt * th * ddp;
   Vec3 T = Te * h.e + Tp;
   const double Tm = T.norm();
@@ -222,7 +224,7 @@ inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, cons
 // Quasi-2D md_step (n, ddelta, T, e in the xy-plane): the same rules with every vector reduced
 // to its signed component along t = (-n_y, n_x, 0); nothing lies normal to e.
 inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double a, const Vec3& n,
-                           const Vec3& ddelta, double onset, MdState& h) {
+                           const Vec3& ddelta, double a_onset, MdState& h) {
   const double L = mu * N;
   if (!(L > 0.0) || !(a > 0.0)) {
     h = MdState{};
@@ -244,7 +246,7 @@ inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double 
   double Te = Tt * es;
   const double dde = dd * es;
   double kt;
-  md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, std::abs(dd), dde, onset, Te, kt, h);
+  md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, std::abs(dd), dde, 8.0 * Gstar * a_onset, Te, kt, h);
   if (std::abs(Te) >= L) {  // gross sliding, as in md_step
     if (Te < 0.0) es = -es;
     Te = L;
@@ -258,15 +260,9 @@ inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double 
 
 // md_step for the engine's dimension (planar: quasi-2D).
 inline Vec3 md_step_for(bool planar, double Gstar, double mu, double N, double dN, double a,
-                        const Vec3& n, const Vec3& ddelta, double onset, MdState& h) {
-  return planar ? md_step_planar(Gstar, mu, N, dN, a, n, ddelta, onset, h)
-                : md_step(Gstar, mu, N, dN, a, n, ddelta, onset, h);
-}
-
-// Fraction of the step during which a contact that is approaching at vn (< 0) has existed,
-// from its overlap: min(1, alpha / (-vn dt)); 1 when not approaching.
-inline double onset_fraction(const ContactGeom& g) {
-  return g.vn < 0.0 ? std::min(1.0, g.overlap / (-g.vn * g.dt)) : 1.0;
+                        const Vec3& n, const Vec3& ddelta, double a_onset, MdState& h) {
+  return planar ? md_step_planar(Gstar, mu, N, dN, a, n, ddelta, a_onset, h)
+                : md_step(Gstar, mu, N, dN, a, n, ddelta, a_onset, h);
 }
 
 struct MindlinDeresiewicz {
@@ -282,8 +278,8 @@ struct MindlinDeresiewicz {
   // Returns the tangential force on i (friction drags i along with j: ddelta = vt dt).
   static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr,
                       History& h) {
-    return md_step_for(g.planar, p.Gstar, p.mu, nr.N, nr.dN, nr.a, g.n, g.vt * g.dt,
-                       onset_fraction(g), h.md);
+    return md_step_for(g.planar, p.Gstar, p.mu, nr.N, nr.dN, nr.a, g.n, g.vt * g.dt, nr.a_onset,
+                       h.md);
   }
   // |T|^2 / (2 k_t) with the initial stiffness k_t = 8 G* a: a lower bound of the M&D spring's
   // energy (micro-slip softens it), good enough for the energy guard (J).

@@ -36,7 +36,7 @@ struct MindlinNoSlip {
                       History& h) {
     // The stored force, rotated into the current tangent plane with its magnitude.
     Vec3 T = noslip_spring_step(into_tangent(h.T, g.n, g.planar), p.Gstar, nr.a, h.a_prev,
-                                g.vt * g.dt);
+                                nr.a_onset, g.vt * g.dt);
     // Coulomb cap; with JKR adhesion mu (N + 2 Nc) (Thornton 1991; LAMMPS/Lethe jkr), Nc = 0
     // without adhesion.
     const double cap = p.mu * (nr.N + 2.0 * nr.Nc);

@@ -55,7 +55,8 @@ struct ThorntonAdhesiveTangential {
     const Vec3 dd = g.vt * g.dt;
     const double Neff = nr.N + 2.0 * nr.Nc;
     if (h.peeled == 0) {
-      Vec3 T = noslip_spring_step(into_tangent(h.md.T, g.n, g.planar), p.Gstar, nr.a, h.a_prev, dd);
+      Vec3 T = noslip_spring_step(into_tangent(h.md.T, g.n, g.planar), p.Gstar, nr.a, h.a_prev,
+                                  nr.a_onset, dd);
       h.a_prev = nr.a;
       const double Tm = T.norm();
       if (Tm < peeling_force(p, nr.N, nr.Nc) || Tm == 0.0) {
@@ -72,7 +73,7 @@ struct ThorntonAdhesiveTangential {
       return T;
     }
     const double aeff = cbrt_nonneg(3.0 * g.Rstar * Neff / (4.0 * p.Estar));
-    return md_step_for(g.planar, p.Gstar, p.mu, Neff, nr.dN, aeff, g.n, dd, 1.0, h.md);
+    return md_step_for(g.planar, p.Gstar, p.mu, Neff, nr.dN, aeff, g.n, dd, 0.0, h.md);
   }
   // |T|^2 / (2 k_t), k_t = 8 G* a with the JKR radius (J).
   static double energy(const Params& p, const NormalResult& nr, const History& h) {

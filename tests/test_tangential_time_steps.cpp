@@ -30,7 +30,8 @@ struct Path {
 };
 
 // T / (mu N) at t = k tc / 10 (k = 1..9) with `steps` steps over the contact; the law sees
-// what the engine hands it (overlap, vn, vt = displacement increment / dt, N, dN, a).
+// what the engine and the Hertz law hand it (overlap, vn, vt = displacement increment / dt, N,
+// dN, a, a_onset).
 template <class Law>
 std::vector<double> drive(const Path& P, int steps) {
   MaterialPair mp;
@@ -51,6 +52,7 @@ std::vector<double> drive(const Path& P, int steps) {
     nr.a = std::sqrt(P.Rstar * g.overlap);
     nr.N = 4.0 * P.Estar * nr.a * nr.a * nr.a / (3.0 * P.Rstar);
     nr.dN = nr.N - N_prev;
+    if (k == 1) nr.a_onset = (2.0 / 3.0) * nr.a;  // touch at t = 0, a ~ sqrt(t)
     N_prev = nr.N;
     const Vec3 T = Law::compute(p, g, nr, h);
     if ((10 * k) % steps == 0) out.push_back(T[1] / (P.mu * nr.N));
