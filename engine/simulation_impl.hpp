@@ -439,7 +439,13 @@ class SimulationT final : public Simulation {
       // threads appending through them share (and bounce) one cache line.
       std::vector<uint32_t> lp, lq, wp, wq;
       lp.swap(pc_.tl_p[t]), lq.swap(pc_.tl_q[t]), wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
-      lp.clear(), lq.clear(), wp.clear(), wq.clear();
+      wp.clear(), wq.clear();
+      // Pairs are written through raw pointers into lp/lq sized ahead of need (trimmed to np
+      // after the loop): no push_back per pair.
+      size_t np = 0;
+      auto room = [&lp, &lq, &np](size_t extra) {
+        if (np + extra > lq.size()) lq.resize(2 * (np + extra)), lp.resize(lq.size());
+      };
       for (long p = b; p < e; ++p) {
         const double xp = X[p], yp = Y[p], zp = Z[p], rp = Rad[p] + range;
         uint32_t cnt = 0;
@@ -455,21 +461,24 @@ class SimulationT final : public Simulation {
         };
         const uint32_t c = cell_[p];
         if (use_list) {
-          const uint32_t a = row_of_[p];
-          const size_t first = lq.size();
-          for (uint32_t k = nb_start_[a]; k < nb_start_[a + 1]; ++k) {
+          const uint32_t a = row_of_[p], k0 = nb_start_[a], k1 = nb_start_[a + 1];
+          room(k1 - k0);
+          uint32_t* out = lq.data() + np;
+          // Branch-free: each candidate is stored and kept only if it follows p and touches
+          // (both outcomes are close to random, so branches on them mispredict).
+          for (uint32_t k = k0; k < k1; ++k) {
             const uint32_t q = cur_[nb_[k]];
-            if (q > uint32_t(p) && hit(q)) lq.push_back(q);
+            out[cnt] = q;
+            cnt += uint32_t(q > uint32_t(p)) & uint32_t(hit(q));
           }
-          cnt = uint32_t(lq.size() - first);
-          for (size_t u = first + 1; u < lq.size(); ++u)  // insertion sort: a few entries
-            for (size_t v = u; v > first && lq[v - 1] > lq[v]; --v) std::swap(lq[v - 1], lq[v]);
-          lp.insert(lp.end(), cnt, uint32_t(p));
+          for (uint32_t u = 1; u < cnt; ++u)  // insertion sort: a few entries
+            for (uint32_t v = u; v > 0 && out[v - 1] > out[v]; --v) std::swap(out[v - 1], out[v]);
         } else {
-          // Array pointers captured by value: the appends below must not force their reloads.
-          auto test_range = [&lp, &lq, &cnt, &hit, p](uint32_t q0, uint32_t q1) {
-            for (uint32_t q = q0; q < q1; ++q)
-              if (hit(q)) lp.push_back(uint32_t(p)), lq.push_back(q), ++cnt;
+          auto test_range = [&](uint32_t q0, uint32_t q1) {
+            if (q1 <= q0) return;
+            room(cnt + (q1 - q0));
+            uint32_t* out = lq.data() + np;
+            for (uint32_t q = q0; q < q1; ++q) out[cnt] = q, cnt += uint32_t(hit(q));
           };
           // cell coordinates from the position (a multiply, not three integer divisions)
           const long cx = cell_coord(xp, 0), cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
@@ -485,6 +494,8 @@ class SimulationT final : public Simulation {
           if (Dim == 3)
             for (long y = cy - 1; y <= cy + 1; ++y) row(y, cz + 1);
         }
+        std::fill_n(lp.data() + np, cnt, uint32_t(p));
+        np += cnt;
         pc_.start[p + 1] = cnt;
         uint32_t wcnt = 0;
         for (uint32_t s = cell_walls_start_[c]; s < cell_walls_start_[c + 1]; ++s) {
@@ -497,6 +508,7 @@ class SimulationT final : public Simulation {
         }
         wc_.start[p + 1] = wcnt;
       }
+      lp.resize(np), lq.resize(np);
       lp.swap(pc_.tl_p[t]), lq.swap(pc_.tl_q[t]), wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
 #pragma omp barrier
       concat(pc_, n, t, nt, off_p_);
