@@ -643,21 +643,29 @@ class SimulationT final : public Simulation {
     for (int d = 0; d < 3; ++d) C.f[d].resize(m), C.c[d].resize(m);
   }
 
-  // Last step's slot of the pair with keys (a, b), now at store indices p < q: it was listed
-  // under whichever of the two came first in last step's store.
-  int64_t find_old(const Contacts& C, uint32_t p, uint32_t q, uint32_t a, uint32_t b) const {
+  // Last step's slot of the pair with keys (a, b), now contact k at store indices p < q: it was
+  // listed under whichever of the two came first in last step's store. First guess: the same
+  // rank in that particle's range as k has in p's (right while p's earlier contacts persist),
+  // which spares the scan and its mispredicted exit.
+  int64_t find_old(const Contacts& C, uint32_t k, uint32_t p, uint32_t q, uint32_t a, uint32_t b) const {
     const int64_t pp = prev_index_[p], pq = prev_index_[q];
     if (pp < 0 || pq < 0) return -1;
     const int64_t f = std::min(pp, pq);
-    for (uint32_t k = C.old_start[f]; k < C.old_start[f + 1]; ++k)
-      if (C.old_a[k] == a && C.old_b[k] == b) return k;
+    const uint32_t s0 = C.old_start[f], s1 = C.old_start[f + 1];
+    const uint32_t g = s0 + (k - C.start[p]);
+    if (g < s1 && C.old_a[g] == a && C.old_b[g] == b) return g;
+    for (uint32_t u = s0; u < s1; ++u)
+      if (C.old_a[u] == a && C.old_b[u] == b) return u;
     return -1;
   }
-  int64_t find_old_wall(const Contacts& C, uint32_t p, uint32_t a, uint32_t w) const {
+  int64_t find_old_wall(const Contacts& C, uint32_t k, uint32_t p, uint32_t a, uint32_t w) const {
     const int64_t pp = prev_index_[p];
     if (pp < 0) return -1;
-    for (uint32_t k = C.old_start[pp]; k < C.old_start[pp + 1]; ++k)
-      if (C.old_b[k] == w && C.old_a[k] == a) return k;
+    const uint32_t s0 = C.old_start[pp], s1 = C.old_start[pp + 1];
+    const uint32_t g = s0 + (k - C.start[p]);
+    if (g < s1 && C.old_b[g] == w && C.old_a[g] == a) return g;
+    for (uint32_t u = s0; u < s1; ++u)
+      if (C.old_b[u] == w && C.old_a[u] == a) return u;
     return -1;
   }
 
@@ -675,7 +683,7 @@ class SimulationT final : public Simulation {
       const uint32_t i = flip ? q : p, j = flip ? p : q;
       const uint32_t a = st_.id[i], b = st_.id[j];
       C.key_a[k] = a, C.key_b[k] = b;
-      const int64_t old = prev_valid_ ? find_old(C, p, q, a, b) : C.map.find(a, b);
+      const int64_t old = prev_valid_ ? find_old(C, uint32_t(k), p, q, a, b) : C.map.find(a, b);
       History& h = C.hist[k];
       h = old >= 0 ? C.old_hist[old] : History{};
       const double ri = st_.radius[i], rj = st_.radius[j];
@@ -734,7 +742,7 @@ class SimulationT final : public Simulation {
       const uint32_t p = C.p[k], w = C.q[k];
       const uint32_t a = st_.id[p];
       C.key_a[k] = a, C.key_b[k] = w;
-      const int64_t old = prev_valid_ ? find_old_wall(C, p, a, w) : C.map.find(a, w);
+      const int64_t old = prev_valid_ ? find_old_wall(C, uint32_t(k), p, a, w) : C.map.find(a, w);
       History& h = C.hist[k];
       h = old >= 0 ? C.old_hist[old] : History{};
       physics::ContactGeom g;
