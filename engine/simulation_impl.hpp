@@ -884,6 +884,9 @@ class SimulationT final : public Simulation {
     const double dt = dt_;
     const bool absolute = spec_.damping_kind == DampingKind::Absolute;
     const double beta = spec_.damping;
+    // beta = 0: ct = cr = 0, and v (1 - 0) and / (1 + 0) are exact, so the short form gives the
+    // same bits without two divisions per particle.
+    const bool undamped = beta == 0.0;
     const Vec3 g = spec_.gravity;
     long bad_force = n, bad = n;  // first particle with a non-finite force / result
 #pragma omp parallel
@@ -926,11 +929,11 @@ class SimulationT final : public Simulation {
           double* x[3] = {&st_.x[p], &st_.y[p], &st_.z[p]};
           double* w[3] = {&st_.wx[p], &st_.wy[p], &st_.wz[p]};
           for (int e = 0; e < Dim; ++e) {
-            *v[e] = (*v[e] * (1.0 - ct) + F[e] / m * dt) / (1.0 + ct);
+            *v[e] = undamped ? *v[e] + F[e] / m * dt : (*v[e] * (1.0 - ct) + F[e] / m * dt) / (1.0 + ct);
             *x[e] += *v[e] * dt;
           }
           for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e)
-            *w[e] = (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
+            *w[e] = undamped ? *w[e] + T[e] / I * dt : (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
           if (!std::isfinite(*v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2])) bad = std::min(bad, p);
         }
       }
