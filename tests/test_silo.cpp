@@ -2,6 +2,7 @@
 // shutter closed, saved packing with contact history, discharge from the packing, recorders;
 // a narrow orifice that jams; snapshot files and the XDMF index.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdlib>
@@ -138,7 +139,7 @@ std::string json_value(const std::string& j, const std::string& key) {
 const fs::path& packing() {
   static fs::path p;
   if (p.empty()) {
-    const fs::path dir = fs::temp_directory_path() / "granaria_test_silo_fill";
+    const fs::path dir = fs::temp_directory_path() / ("granaria_test_silo_fill_" + std::to_string(::getpid()));
     const auto out = run(silo_config(kWide, kFill, kSettle, 40000, 2000.0), dir.string());
     EXPECT_EQ(out.exit_reason, "settled");
     p = dir / "packing.h5";
@@ -178,7 +179,7 @@ TEST(Silo, FillSettlesAndKeepsContactHistory) {
 }
 
 TEST(Silo, WideOrificeDischargesEverythingExactly) {
-  const fs::path dir = fs::temp_directory_path() / "granaria_test_silo_wide";
+  const fs::path dir = fs::temp_directory_path() / ("granaria_test_silo_wide_" + std::to_string(::getpid()));
   const auto out = run(silo_config(kWide, packing_block(packing().string()), kDischargeWide,
                                    400000, 0.0),
                        dir.string());
@@ -267,7 +268,7 @@ print('ok', len(grids))
 }
 
 TEST(Silo, NarrowOrificeJams) {
-  const fs::path dir = fs::temp_directory_path() / "granaria_test_silo_jam";
+  const fs::path dir = fs::temp_directory_path() / ("granaria_test_silo_jam_" + std::to_string(::getpid()));
   // b = 0.9 mm = 1.5 mean diameters
   const auto out = run(silo_config(0.0009, packing_block(packing().string()), R"(
 [discharge]
@@ -286,7 +287,7 @@ jam_time_s = 0.04
 // A discharge interrupted by the step limit and resumed from its checkpoint records exactly
 // what the unbroken run records: every recorder's state travels in the checkpoint.
 TEST(Silo, ResumedDischargeRecordsTheSame) {
-  const fs::path base = fs::temp_directory_path() / "granaria_test_silo_resume";
+  const fs::path base = fs::temp_directory_path() / ("granaria_test_silo_resume_" + std::to_string(::getpid()));
   fs::remove_all(base);
   fs::create_directories(base);
   const std::string text = silo_config(kWide, packing_block(packing().string()), kDischargeWide,
