@@ -36,7 +36,9 @@ struct NormalResult {
 // Fraction of the step during which a contact now at overlap alpha, approaching at vn (< 0),
 // has existed: min(1, alpha / (-vn dt)); 1 when not approaching.
 inline double onset_fraction(const ContactGeom& g) {
-  return g.vn < 0.0 && g.overlap > 0.0 ? (g.overlap < -g.vn * g.dt ? g.overlap / (-g.vn * g.dt) : 1.0) : 1.0;
+  if (!(g.vn < 0.0 && g.overlap > 0.0)) return 1.0;
+  const double travel = -g.vn * g.dt;  // overlap gained over the step
+  return g.overlap < travel ? g.overlap / travel : 1.0;
 }
 
 }  // namespace granaria::physics

@@ -30,7 +30,6 @@
 // The part of ddelta normal to e adds 8 G* a theta ddelta_perp elastically. Exact for collinear
 // loading (quasi-2D, in-plane oblique impacts), an approximation for non-collinear 3D paths.
 // Quasi-2D runs use md_step_planar: the same rules on signed components along the tangent line.
-#include <algorithm>
 #include <cmath>
 #include <cstdint>
 
@@ -108,10 +107,10 @@ inline Vec3 noslip_spring_step(const Vec3& T, double Gstar, double a, double a_p
 }
 
 // The scalar M&D rules along the loading axis e for one step: L = mu N and kt1 = 8 G* a at the
-// step's end, mdN = mu dN, Te = T.e at the step's start, dde = ddelta.e, onset = in-contact
-// stiffness 8 G* a_onset of a first step. Updates branch, turning points and Masing transitions in h; returns
-// theta at the step's end (1 on guard steps) and in kt the step's mean stiffness 8 G* a, which
-// the caller applies to the part of ddelta normal to e.
+// step's end, mdN = mu dN, Te = T.e at the step's start, dde = ddelta.e, kt_onset = 8 G* a_onset
+// (a first step's stiffness). Updates branch, turning points and Masing transitions in h;
+// returns theta at the step's end (1 on guard steps) and in kt the step's mean stiffness
+// 8 G* a, which the caller applies to the part of ddelta normal to e.
 inline double md_axis_step(double L, double kt1, double mdN, double dN, double dd_norm,
                            double dde, double kt_onset, double& Te, double& kt, MdState& h) {
   const double s = h.sign;
