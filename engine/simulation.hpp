@@ -19,6 +19,7 @@ struct ContactState {
   struct Column {
     std::string name, unit;
     std::vector<double> values;
+    double virgin = 0;  // the column's value in a new contact's history (History{})
   };
   std::vector<Column> columns;
 };

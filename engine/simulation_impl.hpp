@@ -130,18 +130,11 @@ class SimulationT final : public Simulation {
     ContactState s;
     s.a = C.key_a;
     s.b = C.key_b;
-    if (!C.hist.empty()) {
-      History h0 = C.hist[0];
-      h0.visit([&](const char* name, auto&, const char* unit) {
-        s.columns.push_back({name, unit, {}});
-        s.columns.back().values.reserve(C.hist.size());
-      });
-    } else {
-      History h0{};
-      h0.visit([&](const char* name, auto&, const char* unit) {
-        s.columns.push_back({name, unit, {}});
-      });
-    }
+    History h0{};
+    h0.visit([&](const char* name, auto& v, const char* unit) {
+      s.columns.push_back({name, unit, {}, static_cast<double>(v)});
+      s.columns.back().values.reserve(C.hist.size());
+    });
     for (const History& hc : C.hist) {
       History h = hc;
       size_t col = 0;

@@ -113,7 +113,8 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
 Packing load_packing(const std::string& path);
 // Imports a packing's contact history into sim: ids of the packing map to the store ids by
 // position in the packing (particles are created in packing order); columns are matched by
-// name, a column the law has but the packing lacks starts at its default (zero). Returns the
+// name, a column the law has but the packing lacks starts at its value in a new contact
+// (History{}: zero for most, md_theta_end -1 = not known, md_sign 1). Returns the
 // names of the defaulted columns.
 std::vector<std::string> import_packing_contacts(Simulation& sim, const Packing& p);
 

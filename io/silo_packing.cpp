@@ -258,7 +258,7 @@ std::vector<std::string> import_packing_contacts(Simulation& sim, const Packing&
       dst.a.push_back(a), dst.b.push_back(b), rows.push_back(k);
     }
     for (const auto& col : want.columns) {
-      ContactState::Column c{col.name, col.unit, std::vector<double>(rows.size(), 0.0)};
+      ContactState::Column c{col.name, col.unit, std::vector<double>(rows.size(), col.virgin), col.virgin};
       const auto it = std::find_if(src.columns.begin(), src.columns.end(),
                                    [&](const auto& s) { return s.name == col.name; });
       if (it == src.columns.end()) {

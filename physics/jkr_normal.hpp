@@ -63,31 +63,34 @@ struct JkrNormal {
 
   // Stable-branch contact radius for an overlap alpha >= alpha_f. With x = sqrt(a):
   // f(x) = x^4 - C x - alpha R* = 0, C = 2 R* sqrt(pi gamma / E*). f is convex, and increasing
-  // for x > x_f = (C/4)^(1/3). Newton from a start with f >= 0 decreases monotonically to the
-  // root; we stop when it no longer decreases. Start: sqrt(a_guess) (last step's radius, on the
-  // stable branch) moved right of the root by one Newton step if f < 0 there (convexity), else
-  // (a_guess = 0) x0 = (|alpha| R*)^(1/4) + C^(1/3), where f(x0) >= 0.
-  static double contact_radius(const Params& p, double Rstar, double alpha, double a_guess = 0.0) {
+  // for x > x_f = (C/4)^(1/3). Newton from any start right of x_f reaches the root: from the
+  // left one step overshoots to the right (convexity), from the right it decreases
+  // monotonically. Start: sqrt(a_guess) (last step's radius) if right of x_f, else
+  // x0 = (|alpha| R*)^(1/4) + C^(1/3), where f(x0) >= 0. Stops when the next correction would
+  // be below half an ulp (Newton's error after a step d is f''/(2 f') d^2 = 6 x^2 d^2 / f'), or,
+  // right of the root, when x no longer decreases (the ill-conditioned end near x_f).
+  // Returns x = sqrt(a) (compute() uses a^(3/2) = x^3).
+  static double contact_radius_sqrt(const Params& p, double Rstar, double alpha, double a_guess) {
     const double C = 2.0 * Rstar * p.sqrt_pg_over_E;
     const double q = alpha * Rstar;
     double x = std::sqrt(a_guess);
-    bool warm = a_guess > 0.0;
-    if (warm) {
-      const double x3 = x * x * x, fp = 4.0 * x3 - C, f = x3 * x - C * x - q;
-      if (f < 0.0) {
-        if (fp > 0.0) x -= f / fp;
-        warm = fp > 0.0 && x * x * x * x - C * x - q >= 0.0;
-      }
-    }
-    if (!warm) x = std::sqrt(std::sqrt(std::abs(q))) + std::cbrt(C);
+    if (!(a_guess > 0.0 && 4.0 * x * x * x > C))  // no guess, or one left of x_f
+      x = std::sqrt(std::sqrt(std::abs(q))) + std::cbrt(C);
     for (int it = 0; it < 200; ++it) {
       const double x3 = x * x * x;
       const double fp = 4.0 * x3 - C;
       if (!(fp > 0.0)) break;  // reached x_f (double root at alpha = alpha_f)
-      const double xn = x - (x3 * x - C * x - q) / fp;
-      if (!(xn < x)) break;
+      const double f = x3 * x - C * x - q;
+      const double d = f / fp;
+      const double xn = x - d;
+      if (f >= 0.0 && !(xn < x)) break;
       x = xn;
+      if (6.0 * x * d * d < 0x1p-54 * fp) break;  // the next correction < 2^-54 x
     }
+    return x;
+  }
+  static double contact_radius(const Params& p, double Rstar, double alpha, double a_guess = 0.0) {
+    const double x = contact_radius_sqrt(p, Rstar, alpha, a_guess);
     return x * x;
   }
 
@@ -113,11 +116,11 @@ struct JkrNormal {
       return r;  // bond breaks: caller resets the history
     }
     r.active = true;
-    const double a = contact_radius(p, g.Rstar, alpha, h.a_prev);
+    const double x = contact_radius_sqrt(p, g.Rstar, alpha, h.a_prev);
+    const double a = x * x, x3 = x * x * x;  // x3 = a^(3/2)
     h.a_prev = a;
-    const double a3 = a * a * a;
     r.a = a;
-    r.N = 4.0 * p.Estar * a3 / (3.0 * g.Rstar) - 4.0 * p.sqrt_pgE * std::sqrt(a3);
+    r.N = 4.0 * p.Estar * x3 * x3 / (3.0 * g.Rstar) - 4.0 * p.sqrt_pgE * x3;
     r.Nc = pulloff_force(p, g.Rstar);
     // Hertz (elastic) stiffness 2 E* a; the JKR tangent (paper eq. 8 factor) is singular at
     // separation and is not used by any consumer of kn.

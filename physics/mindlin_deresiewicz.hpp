@@ -24,6 +24,9 @@
 // takes the self-similar onset T = min(mu N, 8 G* a_onset |ddelta|), a_onset = (2/3) f a for a
 // Hertz radius growing as sqrt(t) from the touch, f the in-contact fraction of the step
 // (NormalResult::a_onset). Second order in dt except at the guard and Masing switches.
+// Cost (ours, same rules to rounding): the start-of-step radius a0 is last step's (history),
+// so (N0/N)^(2/3) = (a0/a)^2 needs no cube root; in quasi-2D theta at a step's start is last
+// step's end theta (history; -1 after guard, onset and Masing steps, which recompute it).
 // 3D (§2.2 caveat, §2.3): the scalar rules act along a loading axis e, set by the first
 // displacement and re-set to the force direction whenever the contact slides; T and e are
 // rotated into the current tangent plane each step (magnitude preserved, Luding 2008 eq. 17).
@@ -48,6 +51,8 @@ struct MdState {
   int32_t branch = 0;     // k: 0 loading, 1 unloading, 2 reloading
   int32_t sign = 1;       // s: current loading direction along e (+1 / -1)
   double dd_prev = 0;     // last step's tangential displacement increment along e (m)
+  double a_prev = 0;      // contact radius of the last step (m); 0: not known
+  double theta = -1;      // theta at the last step's end (quasi-2D); -1: not known
   template <class V> void visit(V&& v) {
     v("tangential_force_x", T[0], "N");
     v("tangential_force_y", T[1], "N");
@@ -60,6 +65,8 @@ struct MdState {
     v("md_branch", branch, "1");
     v("md_sign", sign, "1");
     v("md_increment_prev", dd_prev, "m");
+    v("md_radius_prev", a_prev, "m");
+    v("md_theta_end", theta, "1");
   }
 };
 
@@ -107,17 +114,34 @@ inline Vec3 noslip_spring_step(const Vec3& T, double Gstar, double a, double a_p
 }
 
 // The scalar M&D rules along the loading axis e for one step: L = mu N and kt1 = 8 G* a at the
-// step's end, mdN = mu dN, Te = T.e at the step's start, dde = ddelta.e, kt_onset = 8 G* a_onset
-// (a first step's stiffness). Updates branch, turning points and Masing transitions in h;
-// returns theta at the step's end (1 on guard steps) and in kt the step's mean stiffness
-// 8 G* a, which the caller applies to the part of ddelta normal to e.
-inline double md_axis_step(double L, double kt1, double mdN, double dN, double dd_norm,
-                           double dde, double kt_onset, double& Te, double& kt, MdState& h) {
+// step's end, kt_prev = 8 G* a of the last step (0: not known), mdN = mu dN, Te = T.e at the
+// step's start, dde = ddelta.e, kt_onset = 8 G* a_onset (a first step's stiffness); carry:
+// theta may be carried from step to step in h.theta (quasi-2D, where T.e is the same number at
+// the end of one step and the start of the next). Updates branch, turning points, Masing
+// transitions and h.theta; returns theta at the step's end (1 on guard steps) and in kt the
+// step's mean stiffness 8 G* a, which the caller applies to the part of ddelta normal to e.
+inline double md_axis_step(double L, double kt1, double kt_prev, double mdN, double dN,
+                           double dd_norm, double dde, double kt_onset, bool carry, double& Te,
+                           double& kt, MdState& h) {
   const double s = h.sign;
   const double L0 = L - mdN;  // slip limit at the step's start
-  const double rho = L0 > 0.0 ? cbrt_nonneg((L0 / L) * (L0 / L)) : 0.0;  // (N0 / N)^(2/3)
-  const double kt0 = kt1 * std::sqrt(rho);                                // a ~ N^(1/3)
+  // rho = (N0 / N)^(2/3) and kt0 = 8 G* a0 with a ~ N^(1/3): from last step's radius when
+  // known ((N0 / N)^(2/3) = (a0 / a)^2, no cube root), else from the slip limits.
+  double rho = 0.0, kt0 = 0.0;
+  if (L0 > 0.0) {
+    if (kt_prev > 0.0) {
+      const double r = kt_prev / kt1;
+      rho = r * r, kt0 = kt_prev;
+    } else {
+      rho = cbrt_nonneg((L0 / L) * (L0 / L));
+      kt0 = kt1 * std::sqrt(rho);
+    }
+  }
   kt = 0.5 * (kt0 + kt1);
+  // theta at the step's start on the stored branch: 1 - w / C = theta^3 of last step's end
+  // (C at last step's end is this step's C0), so a carried theta spares the cube root.
+  const double th_known = carry ? h.theta : -1.0;
+  h.theta = -1.0;
   const bool guard = dN > 0.0 && kt * dd_norm < mdN;  // the normal increment dominates
   auto w_of = [&](int k) { return k == 0 ? s * Te : (k == 1 ? s * (h.Tstar - Te) : s * (Te - h.Tstar2)); };
   auto C_of = [&](int k, double Lk) { return k == 0 ? Lk : 2.0 * Lk; };
@@ -128,14 +152,19 @@ inline double md_axis_step(double L, double kt1, double mdN, double dN, double d
   // turning point is moved back by s theta mu dN (phi - 1/2) (T** forward by as much).
   const double sd = s * dde;
   const int next = (h.branch != 1 && sd < 0.0) ? 1 : ((h.branch == 1 && sd > 0.0) ? 2 : h.branch);
-  if (next != h.branch) {
+  const bool branch_kept = next == h.branch;
+  if (!branch_kept) {
     double shift = 0.0;
     if (h.dd_prev * dde < 0.0) {
       const double phi = h.dd_prev / (h.dd_prev - dde);
       double thr = 1.0;
       if (!guard && L0 > 0.0) {
-        const double t3 = 1.0 - w_of(h.branch) / C_of(h.branch, L0);
-        thr = cbrt_nonneg(t3 < 0.0 ? 0.0 : (t3 > 1.0 ? 1.0 : t3));
+        if (th_known >= 0.0) {
+          thr = th_known;
+        } else {
+          const double t3 = 1.0 - w_of(h.branch) / C_of(h.branch, L0);
+          thr = cbrt_nonneg(t3 < 0.0 ? 0.0 : (t3 > 1.0 ? 1.0 : t3));
+        }
       }
       shift = thr * mdN * (phi - 0.5);
     }
@@ -155,12 +184,17 @@ inline double md_axis_step(double L, double kt1, double mdN, double dN, double d
     Te += kt * dde;  // nothing slips
   } else {
     // w and theta at the step's start (turning points as they were).
-    const double Ts0 = h.Tstar - s * mdN, Ts20 = h.Tstar2 + s * mdN;
-    const double w0 = h.branch == 0 ? s * Te : (h.branch == 1 ? s * (Ts0 - Te) : s * (Te - Ts20));
     const double C0 = C_of(h.branch, L0), C1 = C_of(h.branch, L);
-    double t3 = 1.0 - w0 / C0;
-    t3 = t3 < 0.0 ? 0.0 : (t3 > 1.0 ? 1.0 : t3);
-    const double th0 = cbrt_nonneg(t3);
+    double th0;
+    if (branch_kept && th_known >= 0.0) {
+      th0 = th_known;
+    } else {
+      const double Ts0 = h.Tstar - s * mdN, Ts20 = h.Tstar2 + s * mdN;
+      const double w0 = h.branch == 0 ? s * Te : (h.branch == 1 ? s * (Ts0 - Te) : s * (Te - Ts20));
+      double t3 = 1.0 - w0 / C0;
+      t3 = t3 < 0.0 ? 0.0 : (t3 > 1.0 ? 1.0 : t3);
+      th0 = cbrt_nonneg(t3);
+    }
     const double q = std::abs(dde) / 3.0;  // (2/3) x half the increment
     double t2 = th0 * th0 - q * kt0 / C0;   // A(1/2) at N0
     t2 = t2 > 0.0 ? t2 : 0.0;
@@ -172,12 +206,13 @@ inline double md_axis_step(double L, double kt1, double mdN, double dN, double d
     th = std::sqrt(t2);
     const double w1 = C1 * (1.0 - t2 * th);  // theta^3 = 1 - w / C at the step's end
     Te = h.branch == 0 ? s * w1 : (h.branch == 1 ? h.Tstar - s * w1 : h.Tstar2 + s * w1);
+    if (carry) h.theta = th;
   }
-  // Masing transitions.
+  // Masing transitions (theta then refers to another branch: not carried).
   if (h.branch == 2 && s * Te >= s * h.Tstar) {
-    h.branch = 0;
+    h.branch = 0, h.theta = -1.0;
   } else if (h.branch == 1 && s * Te <= -s * h.Tstar) {
-    h.branch = 0, h.sign = -h.sign;
+    h.branch = 0, h.sign = -h.sign, h.theta = -1.0;
   }
   return th;
 }
@@ -191,6 +226,8 @@ inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, cons
     h = MdState{};
     return Vec3::Zero();
   }
+  const double kt_prev = 8.0 * Gstar * h.a_prev;
+  h.a_prev = a;
   h.T = rotate_into_plane(h.T, n);
   h.e = rotate_into_plane(h.e, n);
   const double dd_norm = ddelta.norm();
@@ -205,7 +242,8 @@ inline Vec3 md_step(double Gstar, double mu, double N, double dN, double a, cons
   const Vec3 ddp = ddelta - dde * h.e;
   double kt;
   const double th =
-      md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, dd_norm, dde, 8.0 * Gstar * a_onset, Te, kt, h);
+      md_axis_step(L, 8.0 * Gstar * a, kt_prev, mu * dN, dN, dd_norm, dde, 8.0 * Gstar * a_onset,
+                   false, Te, kt, h);
   Tp += kt * th * ddp;
   Vec3 T = Te * h.e + Tp;
   const double Tm = T.norm();
@@ -229,6 +267,8 @@ inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double 
     h = MdState{};
     return Vec3::Zero();
   }
+  const double kt_prev = 8.0 * Gstar * h.a_prev;
+  h.a_prev = a;
   const Vec3 t(-n[1], n[0], 0.0);
   const double Tt = rotate_into_line(h.T, t);
   const double et = h.e[0] * t[0] + h.e[1] * t[1];
@@ -240,16 +280,17 @@ inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double 
       return h.T;
     }
     es = (dd != 0.0 ? dd : Tt) > 0.0 ? 1.0 : -1.0;
-    h.sign = 1, h.branch = 0, h.Tstar = h.Tstar2 = 0.0;
+    h.sign = 1, h.branch = 0, h.Tstar = h.Tstar2 = 0.0, h.theta = -1.0;
   }
   double Te = Tt * es;
   const double dde = dd * es;
   double kt;
-  md_axis_step(L, 8.0 * Gstar * a, mu * dN, dN, std::abs(dd), dde, 8.0 * Gstar * a_onset, Te, kt, h);
-  if (std::abs(Te) >= L) {  // gross sliding, as in md_step
+  md_axis_step(L, 8.0 * Gstar * a, kt_prev, mu * dN, dN, std::abs(dd), dde, 8.0 * Gstar * a_onset,
+               true, Te, kt, h);
+  if (std::abs(Te) >= L) {  // gross sliding, as in md_step; w = C: theta = 0
     if (Te < 0.0) es = -es;
     Te = L;
-    h.sign = 1, h.branch = 0, h.Tstar = h.Tstar2 = 0.0;
+    h.sign = 1, h.branch = 0, h.Tstar = h.Tstar2 = 0.0, h.theta = 0.0;
   }
   h.e = es * t;
   h.T = (Te * es) * t;

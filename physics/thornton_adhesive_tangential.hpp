@@ -44,10 +44,13 @@ struct ThorntonAdhesiveTangential {
     }
   };
 
-  // Tangential force at which peeling completes (N).
-  static double peeling_force(const Params& p, double N, double Nc) {
+  // Tangential force at which peeling completes (N), and its square (the step compares |T|^2).
+  static double peeling_force_sq(const Params& p, double N, double Nc) {
     const double q = N * Nc + Nc * Nc;
-    return q > 0.0 ? 4.0 * std::sqrt(q * p.Gstar / p.Estar) : 0.0;
+    return q > 0.0 ? 16.0 * q * p.Gstar / p.Estar : 0.0;
+  }
+  static double peeling_force(const Params& p, double N, double Nc) {
+    return std::sqrt(peeling_force_sq(p, N, Nc));
   }
 
   static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr,
@@ -58,11 +61,12 @@ struct ThorntonAdhesiveTangential {
       Vec3 T = noslip_spring_step(into_tangent(h.md.T, g.n, g.planar), p.Gstar, nr.a, h.a_prev,
                                   nr.a_onset, dd);
       h.a_prev = nr.a;
-      const double Tm = T.norm();
-      if (Tm < peeling_force(p, nr.N, nr.Nc) || Tm == 0.0) {
+      const double T2 = T.squaredNorm();
+      if (T2 < peeling_force_sq(p, nr.N, nr.Nc) || T2 == 0.0) {
         h.md.T = T;
         return T;
       }
+      const double Tm = std::sqrt(T2);
       // Peeling complete: start M&D virgin loading along T, capped at mu (N + 2 Nc).
       h.peeled = 1;
       const double L = p.mu * Neff;

@@ -250,8 +250,9 @@ TEST(Checkpoint, ResumeIsBitIdenticalHertzMindlinDeresiewiczAcrossThreadCounts) 
   ASSERT_EQ(first.steps, N);
   const auto ck = io::read_checkpoint(io::list_checkpoints(b.string()).at(0));
   ASSERT_EQ(ck.step, N);
-  // The checkpoint carries real history: contacts with tangential force and M-D turning points.
-  EXPECT_GT(ck.pairs.a.size(), 200u);
+  // The checkpoint carries real history: contacts with tangential force and M-D turning points
+  // (187-207 pair contacts at step 1200, depending on rounding: the compacting bed is chaotic).
+  EXPECT_GT(ck.pairs.a.size(), 150u);
   EXPECT_GT(ck.walls.a.size(), 10u);
   EXPECT_GT(column_nonzero(ck.pairs, "tangential_force_x"), 100u);
   EXPECT_GT(column_nonzero(ck.pairs, "md_branch"), 0u);  // some contacts unloading/reloading

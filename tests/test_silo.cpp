@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -305,4 +306,39 @@ TEST(Silo, ResumedDischargeRecordsTheSame) {
     EXPECT_EQ(slurp(base / "straight" / f), slurp(base / "broken" / f)) << f;
   EXPECT_EQ(json_value(slurp(base / "straight" / "summary.json"), "t_50"),
             json_value(slurp(base / "broken" / "summary.json"), "t_50"));
+}
+
+// A packing saved by an older engine lacks the history columns added since; the import starts
+// each at its value in a new contact, not at zero (md_theta_end = -1 means "not known, recompute
+// theta"; a zero would claim a fully slipped contact), and lists it.
+TEST(Silo, PackingImportStartsMissingColumnsAtANewContactsValues) {
+  SceneSpec s;
+  s.dim = 2;
+  s.gravity = Vec3::Zero();
+  s.materials = {{"hard", 2650, 7e10, 0.25, 0.35, 0.0}};
+  s.normal_law = "hertz", s.tangential_law = "mindlin_deresiewicz";
+  s.dt = 1e-8;
+  s.lo = Vec3(0, 0, 0), s.hi = Vec3(0.01, 0.01, 1.0);
+  for (double x : {0.004, 0.0049996}) {  // overlap 4e-7 m, within the tolerance
+    ParticleSpec p;
+    p.x = Vec3(x, 0.005, 0.0), p.radius = 0.0005;
+    s.particles.push_back(p);
+  }
+  auto sim = make_simulation(s);
+  io::Packing pk;
+  pk.id = {0, 1};
+  pk.pairs.a = {0}, pk.pairs.b = {1};
+  pk.pairs.columns = {{"tangential_force_x", "N", {0.25}}, {"normal_force_prev", "N", {3.0}}};
+  const auto defaulted = io::import_packing_contacts(*sim, pk);
+  const ContactState got = sim->export_contacts(false);
+  ASSERT_EQ(got.a.size(), 1u);
+  std::map<std::string, double> v;
+  for (const auto& c : got.columns) v[c.name] = c.values.at(0);
+  EXPECT_EQ(v.at("tangential_force_x"), 0.25);
+  EXPECT_EQ(v.at("normal_force_prev"), 3.0);
+  EXPECT_EQ(v.at("md_theta_end"), -1.0);
+  EXPECT_EQ(v.at("md_sign"), 1.0);
+  EXPECT_EQ(v.at("md_radius_prev"), 0.0);
+  EXPECT_NE(std::find(defaulted.begin(), defaulted.end(), "md_theta_end"), defaulted.end());
+  EXPECT_EQ(std::find(defaulted.begin(), defaulted.end(), "tangential_force_x"), defaulted.end());
 }
