@@ -662,13 +662,14 @@ class SimulationT final : public Simulation {
     return -1;
   }
 
-  // Worksharing loops, called inside one parallel region; active and worst are the calling
-  // thread's reduction copies.
-  void pair_forces(size_t& active, double& worst) {
+  // Worksharing loops, called inside one parallel region; active and over (contacts whose
+  // overlap exceeds stability.max_overlap_fraction of the smaller radius, tested without a
+  // division) are the calling thread's reduction copies.
+  void pair_forces(size_t& active, size_t& over) {
     Contacts& C = pc_;
     const long m = static_cast<long>(C.p.size());
     const size_t nm = spec_.materials.size();
-    const double dt = dt_;
+    const double dt = dt_, lim = spec_.max_overlap_fraction;
 #pragma omp for schedule(static) nowait
     for (long k = 0; k < m; ++k) {
       const uint32_t p = C.p[k], q = C.q[k];
@@ -707,13 +708,13 @@ class SimulationT final : public Simulation {
       }
       g.overlap = ri + rj - dist;
       g.Rstar = ri * rj / (ri + rj);
-      g.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
+      if constexpr (Law::uses_mass) g.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
       g.dt = dt;
       g.planar = Dim == 2;
       const physics::ContactForce r =
           Law::compute(pp_params_[st_.material[i] * nm + st_.material[j]], g, h);
       active += r.active;
-      worst = std::max(worst, g.overlap / std::min(ri, rj));
+      over += g.overlap > lim * std::min(ri, rj);
       const double s = flip ? -1.0 : 1.0;  // stored force acts on p
       if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
         C.f[0][k] = s * r.force[0], C.f[1][k] = s * r.force[1];
@@ -725,11 +726,11 @@ class SimulationT final : public Simulation {
     }
   }
 
-  void wall_forces(size_t& active, double& worst) {
+  void wall_forces(size_t& active, size_t& over) {
     Contacts& C = wc_;
     const long m = static_cast<long>(C.p.size());
     const size_t nw = spec_.walls.size();
-    const double dt = dt_;
+    const double dt = dt_, lim = spec_.max_overlap_fraction;
 #pragma omp for schedule(static) nowait
     for (long k = 0; k < m; ++k) {
       const uint32_t p = C.p[k], w = C.q[k];
@@ -752,7 +753,7 @@ class SimulationT final : public Simulation {
       const physics::ContactForce res =
           Law::compute(pw_params_[st_.material[p] * nw + w], g, h);
       active += res.active;
-      worst = std::max(worst, g.overlap / r);
+      over += g.overlap > lim * r;
       const Vec3 cvec = g.n.cross(res.tang);
       for (int e = 0; e < 3; ++e) C.f[e][k] = res.force[e], C.c[e][k] = cvec[e];
     }
@@ -773,7 +774,7 @@ class SimulationT final : public Simulation {
         ov = st_.radius[p] + st_.radius[q] - d.norm();
         rmin = std::min(st_.radius[p], st_.radius[q]);
       }
-      if (ov / rmin > spec_.max_overlap_fraction) {
+      if (ov > spec_.max_overlap_fraction * rmin) {  // the test of pair_forces / wall_forces
         std::ostringstream m;
         m.precision(6);
         m << "overlap " << ov / rmin << " of the smaller radius between particle id "
@@ -985,15 +986,15 @@ class SimulationT final : public Simulation {
     resize_slots(pc_, pc_.p.size());
     resize_slots(wc_, wc_.p.size());
     size_t ap = 0, aw = 0;
-    double worst_p = 0, worst_w = 0;  // largest overlap / smaller radius
-#pragma omp parallel reduction(+ : ap, aw) reduction(max : worst_p, worst_w)
+    size_t over_p = 0, over_w = 0;
+#pragma omp parallel reduction(+ : ap, aw, over_p, over_w)
     {
-      pair_forces(ap, worst_p);
-      wall_forces(aw, worst_w);
+      pair_forces(ap, over_p);
+      wall_forces(aw, over_w);
     }
     active_pairs_ = ap, active_walls_ = aw;
-    if (worst_p > spec_.max_overlap_fraction) overlap_error(false);
-    if (worst_w > spec_.max_overlap_fraction) overlap_error(true);
+    if (over_p > 0) overlap_error(false);
+    if (over_w > 0) overlap_error(true);
     times_.forces += secs(t0);
 
     t0 = Clock::now();

@@ -10,7 +10,8 @@ namespace granaria::physics {
 struct ContactGeom {
   double overlap = 0;  // alpha = R_i + R_j - |x_j - x_i| (m); > 0 in compression
   double Rstar = 0;    // effective radius (m); R for a wall contact
-  double mstar = 0;    // effective mass (kg); m for a wall contact
+  double mstar = 0;    // effective mass (kg); m for a wall contact (pairs: set only for laws
+                       // with uses_mass, the normal laws that read it)
   Vec3 n;              // unit normal from i to j (from the particle towards the wall)
   double vn = 0;       // (v_c . n): relative normal velocity of j w.r.t. i, < 0 approaching
   Vec3 vt;             // tangential relative velocity of j's contact point w.r.t. i's

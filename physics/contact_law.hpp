@@ -32,6 +32,7 @@ struct ContactLaw {
     }
   };
   static constexpr bool adhesive = Normal::adhesive;
+  static constexpr bool uses_mass = Normal::uses_mass;  // the tangential laws do not
 
   static double detection_range(const Params& p, double Rstar_max) {
     return Normal::detection_range(p.normal, Rstar_max);

@@ -12,6 +12,7 @@ namespace granaria::physics {
 struct HertzNormal {
   static constexpr const char* keyword = "hertz";
   static constexpr bool adhesive = false;
+  static constexpr bool uses_mass = false;  // reads ContactGeom::mstar
   struct Params {
     double Estar = 0;
     static Params from(const MaterialPair& p) { return {p.Estar}; }

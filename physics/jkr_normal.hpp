@@ -25,6 +25,7 @@ namespace granaria::physics {
 struct JkrNormal {
   static constexpr const char* keyword = "jkr";
   static constexpr bool adhesive = true;
+  static constexpr bool uses_mass = false;  // reads ContactGeom::mstar
   struct Params {
     double Estar = 0, gamma = 0;
     double sqrt_pg_over_E = 0;  // sqrt(pi gamma / E*)

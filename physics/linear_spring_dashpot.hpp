@@ -25,6 +25,7 @@ namespace granaria::physics {
 struct LinearSpringDashpot {
   static constexpr const char* keyword = "linear_spring_dashpot";
   static constexpr bool adhesive = false;
+  static constexpr bool uses_mass = true;  // reads ContactGeom::mstar (stiffness, damping)
   struct Params {
     double Estar = 0, vref = 1.0, zeta = 0;
     static Params from(const MaterialPair& p) {
