@@ -665,63 +665,79 @@ class SimulationT final : public Simulation {
   // Worksharing loops, called inside one parallel region; active and over (contacts whose
   // overlap exceeds stability.max_overlap_fraction of the smaller radius, tested without a
   // division) are the calling thread's reduction copies.
+  // In blocks of kBlock contacts: first every contact's keys, history and geometry, then every
+  // contact's law. Each geometry is a chain of a square root and divisions, as is each law;
+  // with the geometries of a block in one short loop the processor overlaps them, instead of
+  // waiting for each one before its law. Per contact the same operations: the same bits.
+  static constexpr long kBlock = 16;
   void pair_forces(size_t& active, size_t& over) {
     Contacts& C = pc_;
     const long m = static_cast<long>(C.p.size());
     const size_t nm = spec_.materials.size();
     const double dt = dt_, lim = spec_.max_overlap_fraction;
 #pragma omp for schedule(static) nowait
-    for (long k = 0; k < m; ++k) {
-      const uint32_t p = C.p[k], q = C.q[k];
-      const bool flip = st_.id[q] < st_.id[p];  // i = lower id
-      const uint32_t i = flip ? q : p, j = flip ? p : q;
-      const uint32_t a = st_.id[i], b = st_.id[j];
-      C.key_a[k] = a, C.key_b[k] = b;
-      const int64_t old = prev_valid_ ? find_old(C, uint32_t(k), p, q, a, b) : C.map.find(a, b);
-      History& h = C.hist[k];
-      h = old >= 0 ? C.old_hist[old] : History{};
-      const double ri = st_.radius[i], rj = st_.radius[j];
-      physics::ContactGeom g;
-      double dist;
-      if constexpr (Dim == 2) {
-        // In-plane scalars: the same values, bit for bit, as the 3-vector form below (every
-        // z term is an exact zero), without the z work.
-        const double dx = st_.x[j] - st_.x[i], dy = st_.y[j] - st_.y[i];
-        dist = std::sqrt(dx * dx + dy * dy);
-        const double nx = dx / dist, ny = dy / dist;
-        g.n = Vec3(nx, ny, 0.0);
-        const double W = ri * st_.wz[i] + rj * st_.wz[j];  // (ri wi + rj wj) x n = W (-ny, nx)
-        const double vcx = (st_.vx[j] - st_.vx[i]) + W * ny;
-        const double vcy = (st_.vy[j] - st_.vy[i]) - W * nx;
-        g.vn = vcx * nx + vcy * ny;
-        g.vt = Vec3(vcx - g.vn * nx, vcy - g.vn * ny, 0.0);
-      } else {
-        const Vec3 xi(st_.x[i], st_.y[i], st_.z[i]), xj(st_.x[j], st_.y[j], st_.z[j]);
-        const Vec3 d = xj - xi;
-        dist = d.norm();
-        g.n = d / dist;
-        const Vec3 vi(st_.vx[i], st_.vy[i], st_.vz[i]), vj(st_.vx[j], st_.vy[j], st_.vz[j]);
-        const Vec3 wi(st_.wx[i], st_.wy[i], st_.wz[i]), wj(st_.wx[j], st_.wy[j], st_.wz[j]);
-        const Vec3 vc = (vj - vi) - (ri * wi + rj * wj).cross(g.n);
-        g.vn = vc.dot(g.n);
-        g.vt = vc - g.vn * g.n;
+    for (long kb = 0; kb < m; kb += kBlock) {
+      const long ke = std::min(m, kb + kBlock);
+      physics::ContactGeom G[kBlock];
+      size_t mat[kBlock];  // index into pp_params_
+      bool flp[kBlock];
+      for (long k = kb; k < ke; ++k) {
+        const long u = k - kb;
+        const uint32_t p = C.p[k], q = C.q[k];
+        const bool flip = st_.id[q] < st_.id[p];  // i = lower id
+        const uint32_t i = flip ? q : p, j = flip ? p : q;
+        const uint32_t a = st_.id[i], b = st_.id[j];
+        C.key_a[k] = a, C.key_b[k] = b;
+        const int64_t old = prev_valid_ ? find_old(C, uint32_t(k), p, q, a, b) : C.map.find(a, b);
+        C.hist[k] = old >= 0 ? C.old_hist[old] : History{};
+        const double ri = st_.radius[i], rj = st_.radius[j];
+        physics::ContactGeom& g = G[u];
+        double dist;
+        if constexpr (Dim == 2) {
+          // In-plane scalars: the same values, bit for bit, as the 3-vector form below (every
+          // z term is an exact zero), without the z work.
+          const double dx = st_.x[j] - st_.x[i], dy = st_.y[j] - st_.y[i];
+          dist = std::sqrt(dx * dx + dy * dy);
+          const double nx = dx / dist, ny = dy / dist;
+          g.n = Vec3(nx, ny, 0.0);
+          const double W = ri * st_.wz[i] + rj * st_.wz[j];  // (ri wi + rj wj) x n = W (-ny, nx)
+          const double vcx = (st_.vx[j] - st_.vx[i]) + W * ny;
+          const double vcy = (st_.vy[j] - st_.vy[i]) - W * nx;
+          g.vn = vcx * nx + vcy * ny;
+          g.vt = Vec3(vcx - g.vn * nx, vcy - g.vn * ny, 0.0);
+        } else {
+          const Vec3 xi(st_.x[i], st_.y[i], st_.z[i]), xj(st_.x[j], st_.y[j], st_.z[j]);
+          const Vec3 d = xj - xi;
+          dist = d.norm();
+          g.n = d / dist;
+          const Vec3 vi(st_.vx[i], st_.vy[i], st_.vz[i]), vj(st_.vx[j], st_.vy[j], st_.vz[j]);
+          const Vec3 wi(st_.wx[i], st_.wy[i], st_.wz[i]), wj(st_.wx[j], st_.wy[j], st_.wz[j]);
+          const Vec3 vc = (vj - vi) - (ri * wi + rj * wj).cross(g.n);
+          g.vn = vc.dot(g.n);
+          g.vt = vc - g.vn * g.n;
+        }
+        g.overlap = ri + rj - dist;
+        g.Rstar = ri * rj / (ri + rj);
+        if constexpr (Law::uses_mass) g.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
+        g.dt = dt;
+        g.planar = Dim == 2;
+        over += g.overlap > lim * std::min(ri, rj);
+        mat[u] = size_t(st_.material[i]) * nm + size_t(st_.material[j]);
+        flp[u] = flip;
       }
-      g.overlap = ri + rj - dist;
-      g.Rstar = ri * rj / (ri + rj);
-      if constexpr (Law::uses_mass) g.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
-      g.dt = dt;
-      g.planar = Dim == 2;
-      const physics::ContactForce r =
-          Law::compute(pp_params_[st_.material[i] * nm + st_.material[j]], g, h);
-      active += r.active;
-      over += g.overlap > lim * std::min(ri, rj);
-      const double s = flip ? -1.0 : 1.0;  // stored force acts on p
-      if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
-        C.f[0][k] = s * r.force[0], C.f[1][k] = s * r.force[1];
-        C.c[2][k] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
-      } else {
-        const Vec3 cvec = g.n.cross(r.tang);  // same for both orientations
-        for (int e = 0; e < 3; ++e) C.f[e][k] = s * r.force[e], C.c[e][k] = cvec[e];
+      for (long k = kb; k < ke; ++k) {
+        const long u = k - kb;
+        const physics::ContactGeom& g = G[u];
+        const physics::ContactForce r = Law::compute(pp_params_[mat[u]], g, C.hist[k]);
+        active += r.active;
+        const double s = flp[u] ? -1.0 : 1.0;  // stored force acts on p
+        if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
+          C.f[0][k] = s * r.force[0], C.f[1][k] = s * r.force[1];
+          C.c[2][k] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
+        } else {
+          const Vec3 cvec = g.n.cross(r.tang);  // same for both orientations
+          for (int e = 0; e < 3; ++e) C.f[e][k] = s * r.force[e], C.c[e][k] = cvec[e];
+        }
       }
     }
   }
