@@ -7,9 +7,28 @@
 namespace granaria {
 
 // One parallel region: the fields are dealt out to the threads, each permuting whole fields
-// through its own scratch buffers (a field per thread at a time, no barrier per field).
+// through its own scratch buffers (a field per thread at a time, no barrier per field). When
+// a few particles changed cell, the stable counting sort leaves most slots where they were
+// (perm[k] = k): then only the runs of moved slots (fixed gaps under 16 slots bridged) are
+// gathered into the scratch buffer and written back -- the same result, without streaming
+// every field of a large store through memory each step.
 void ParticleStore::apply_permutation(const std::vector<uint32_t>& perm) {
   const size_t n = perm.size();
+  runs_.clear();
+  size_t moved = 0;
+  for (size_t k = 0; k < n;) {
+    if (perm[k] == k) {
+      ++k;
+      continue;
+    }
+    size_t last = k, e = k + 1;
+    for (; e < n && e - last <= 16; ++e)
+      if (perm[e] != e) last = e;
+    runs_.emplace_back(k, last + 1);
+    moved += last + 1 - k;
+    k = e;
+  }
+  const bool partial = 2 * moved < n;
 #pragma omp parallel
   {
     const int nt = omp_get_num_threads(), t = omp_get_thread_num();
@@ -21,9 +40,19 @@ void ParticleStore::apply_permutation(const std::vector<uint32_t>& perm) {
       if (idx++ % nt != t) return;
       using T = typename std::decay_t<decltype(v)>::value_type;
       auto& tmp = sc.get<T>();
-      tmp.resize(n);
-      for (size_t k = 0; k < n; ++k) tmp[k] = v[perm[k]];
-      v.swap(tmp);
+      if (partial) {  // every read of old values before any write
+        tmp.resize(moved);
+        size_t s = 0;
+        for (const auto& [b, e] : runs_)
+          for (size_t k = b; k < e; ++k) tmp[s++] = v[perm[k]];
+        s = 0;
+        for (const auto& [b, e] : runs_)
+          for (size_t k = b; k < e; ++k) v[k] = tmp[s++];
+      } else {
+        tmp.resize(n);
+        for (size_t k = 0; k < n; ++k) tmp[k] = v[perm[k]];
+        v.swap(tmp);
+      }
     });
   }
 }

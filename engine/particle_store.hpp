@@ -42,7 +42,8 @@ struct ParticleStore {
   void resize(size_t n) {
     for_each_field([n](std::string_view, auto& v) { v.resize(n); });
   }
-  // new[k] = old[perm[k]] for every field.
+  // new[k] = old[perm[k]] for every field; only the slots that move are touched when they are
+  // fewer than half.
   void apply_permutation(const std::vector<uint32_t>& perm);
   // Keeps the particles with keep[k] != 0, in order.
   void compact(const std::vector<char>& keep);
@@ -59,6 +60,7 @@ struct ParticleStore {
     }
   };
   std::vector<Scratch> scratch_;  // one per thread
+  std::vector<std::pair<size_t, size_t>> runs_;  // apply_permutation: [begin, end) that move
 };
 
 }  // namespace granaria

@@ -178,8 +178,8 @@ TEST(ParticleStore, EveryFieldIsPermuted) {
     ++nfields;
     for (size_t k = 0; k < n; ++k) v[k] = static_cast<std::decay_t<decltype(v[0])>>(10 * nfields + k);
   });
-  // Every std::vector member of the store is in the field list (the scratch list aside).
-  EXPECT_EQ(nfields + 1, sizeof(ParticleStore) / sizeof(std::vector<double>));
+  // Every std::vector member of the store is in the field list (the two scratch lists aside).
+  EXPECT_EQ(nfields + 2, sizeof(ParticleStore) / sizeof(std::vector<double>));
   const std::vector<uint32_t> perm = {3, 1, 6, 0, 2, 5, 4};
   st.apply_permutation(perm);
   size_t f = 0;
@@ -187,6 +187,33 @@ TEST(ParticleStore, EveryFieldIsPermuted) {
     ++f;
     for (size_t k = 0; k < n; ++k)
       EXPECT_EQ(double(v[k]), double(10 * f + perm[k])) << "field " << name << " index " << k;
+  });
+}
+
+// A few particles changing cell leave most slots fixed: apply_permutation then moves only the
+// runs that change (ParticleStore::apply_permutation); the result must be the full gather's.
+TEST(ParticleStore, PermutationWithFewMovesEqualsFullGather) {
+  const size_t n = 5000;
+  std::vector<uint32_t> perm(n);
+  for (size_t k = 0; k < n; ++k) perm[k] = uint32_t(k);
+  // one particle moves from slot 100 to 600 (the stable sort shifts the slots between), one from
+  // 4000 to 3990, and slots 10 and 4990 swap with fixed slots between them
+  std::rotate(perm.begin() + 100, perm.begin() + 101, perm.begin() + 601);
+  std::rotate(perm.begin() + 3990, perm.begin() + 4000, perm.begin() + 4001);
+  std::swap(perm[10], perm[4990]);
+  ParticleStore st;
+  st.resize(n);
+  size_t nf = 0;
+  st.for_each_field([&](std::string_view, auto& v) {
+    ++nf;
+    for (size_t k = 0; k < n; ++k) v[k] = static_cast<std::decay_t<decltype(v[0])>>(7 * nf + 11 * k);
+  });
+  st.apply_permutation(perm);
+  size_t f = 0;
+  st.for_each_field([&](std::string_view name, auto& v) {
+    ++f;
+    for (size_t k = 0; k < n; ++k)
+      ASSERT_EQ(double(v[k]), double(7 * f + 11 * perm[k])) << "field " << name << " index " << k;
   });
 }
 
