@@ -12,7 +12,7 @@ namespace granaria::physics {
 struct HertzNormal {
   static constexpr const char* keyword = "hertz";
   static constexpr bool adhesive = false;
-  static constexpr bool uses_mass = false;  // reads ContactGeom::mstar
+  static constexpr bool uses_mass = false;  // does not read ContactGeom::mstar
   struct Params {
     double Estar = 0;
     static Params from(const MaterialPair& p) { return {p.Estar}; }

@@ -25,7 +25,7 @@ namespace granaria::physics {
 struct JkrNormal {
   static constexpr const char* keyword = "jkr";
   static constexpr bool adhesive = true;
-  static constexpr bool uses_mass = false;  // reads ContactGeom::mstar
+  static constexpr bool uses_mass = false;  // does not read ContactGeom::mstar
   struct Params {
     double Estar = 0, gamma = 0;
     double sqrt_pg_over_E = 0;  // sqrt(pi gamma / E*)
@@ -70,24 +70,30 @@ struct JkrNormal {
   // x0 = (|alpha| R*)^(1/4) + C^(1/3), where f(x0) >= 0. Stops when the next correction would
   // be below half an ulp (Newton's error after a step d is f''/(2 f') d^2 = 6 x^2 d^2 / f'), or,
   // right of the root, when x no longer decreases (the ill-conditioned end near x_f).
-  // Returns x = sqrt(a) (compute() uses a^(3/2) = x^3).
-  static double contact_radius_sqrt(const Params& p, double Rstar, double alpha, double a_guess) {
+  // Returns x = sqrt(a) (compute() uses a^(3/2) = x^3); iterations: Newton steps taken.
+  static double contact_radius_sqrt(const Params& p, double Rstar, double alpha, double a_guess,
+                                    int* iterations = nullptr) {
     const double C = 2.0 * Rstar * p.sqrt_pg_over_E;
     const double q = alpha * Rstar;
     double x = std::sqrt(a_guess);
     if (!(a_guess > 0.0 && 4.0 * x * x * x > C))  // no guess, or one left of x_f
       x = std::sqrt(std::sqrt(std::abs(q))) + std::cbrt(C);
-    for (int it = 0; it < 200; ++it) {
+    int it = 0;
+    for (; it < 200; ++it) {
       const double x3 = x * x * x;
       const double fp = 4.0 * x3 - C;
       if (!(fp > 0.0)) break;  // reached x_f (double root at alpha = alpha_f)
       const double f = x3 * x - C * x - q;
       const double d = f / fp;
       const double xn = x - d;
-      if (f >= 0.0 && !(xn < x)) break;
+      // No longer decreasing: converged (only the first step may move right, from a start
+      // left of the root; later a rightward step is rounding noise, which near x_f would
+      // otherwise alternate about the root until the iteration cap).
+      if (!(xn < x) && (f >= 0.0 || it > 0)) break;
       x = xn;
       if (6.0 * x * d * d < 0x1p-54 * fp) break;  // the next correction < 2^-54 x
     }
+    if (iterations) *iterations = it;
     return x;
   }
   static double contact_radius(const Params& p, double Rstar, double alpha, double a_guess = 0.0) {

@@ -126,11 +126,12 @@ inline double md_axis_step(double L, double kt1, double kt_prev, double mdN, dou
   const double s = h.sign;
   const double L0 = L - mdN;  // slip limit at the step's start
   // rho = (N0 / N)^(2/3) and kt0 = 8 G* a0 with a ~ N^(1/3): from last step's radius when
-  // known ((N0 / N)^(2/3) = (a0 / a)^2, no cube root), else from the slip limits.
+  // known and consistent with the slip limits ((a0 / a)^3 = L0 / L to rounding; not so after a
+  // packing made with other materials), no cube root; else from the slip limits.
   double rho = 0.0, kt0 = 0.0;
   if (L0 > 0.0) {
-    if (kt_prev > 0.0) {
-      const double r = kt_prev / kt1;
+    const double r = kt_prev / kt1;
+    if (kt_prev > 0.0 && std::abs(r * r * r * L - L0) <= 1e-9 * L0) {
       rho = r * r, kt0 = kt_prev;
     } else {
       rho = cbrt_nonneg((L0 / L) * (L0 / L));

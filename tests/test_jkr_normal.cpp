@@ -105,3 +105,36 @@ TEST(Jkr, WarmStartedContactRadiusEqualsColdStart) {
     }
   }
 }
+
+// Near separation f'(x) -> 0 and the root is ill-conditioned: once x sits within rounding of
+// it, f alternates in sign by an ulp. Newton must stop there (not alternate to its iteration
+// cap, seen at 1 - alpha/alpha_f ~ 1e-11) and still land within the conditioning of the root.
+TEST(Jkr, NewtonStopsNearSeparationWithinTheRootsConditioning) {
+  Rig r;
+  const double C = 2.0 * r.Rstar * r.p.sqrt_pg_over_E;
+  int worst_it = 0;
+  double worst_err = 0;
+  for (int k = 0; k < 2000; ++k) {
+    const double eps = std::pow(10.0, -12.0 + 10.0 * k / 2000.0);  // 1 - alpha/alpha_f
+    const double alpha = r.alpha_f * (1.0 - eps);
+    // reference root in long double, from the right (monotone decrease)
+    long double x = std::sqrt(std::sqrt(std::abs((long double)alpha * r.Rstar))) + std::cbrt((long double)C);
+    for (int i = 0; i < 500; ++i) {
+      const long double fp = 4 * x * x * x - C, xn = x - (x * x * x * x - C * x - (long double)alpha * r.Rstar) / fp;
+      if (!(xn < x)) break;
+      x = xn;
+    }
+    for (double guess_rel : {0.0, 1e-9, -1e-9, 1e-4}) {
+      const double guess = guess_rel == 0.0 ? 0.0 : double(x * x) * (1.0 + guess_rel);
+      int it = 0;
+      const double got = JkrNormal::contact_radius_sqrt(r.p, r.Rstar, alpha, guess, &it);
+      worst_it = std::max(worst_it, it);
+      // conditioning: dx = df / f'(x); df ~ 4 ulp of x^4 (the terms of f are ~x^4)
+      const double xd = double(x), fp = 4 * xd * xd * xd - C;
+      const double tol = 8.0 * 2.2e-16 * xd * xd * xd * xd / std::max(fp, 1e-300) + 4e-16 * xd;
+      worst_err = std::max(worst_err, std::abs(got - xd) / tol);
+    }
+  }
+  EXPECT_LE(worst_it, 40);
+  EXPECT_LE(worst_err, 1.0);
+}

@@ -102,3 +102,32 @@ TEST(MdCarriedState, PeeledAdhesiveStepWithCarriedStateEqualsRecomputingIt) {
   EXPECT_GT(carried.md.a_prev, 0.0);
   EXPECT_LT(worst, 1e-12);
 }
+
+// A carried radius that does not go with the carried normal force (a packing made with other
+// elastic constants: the radius is geometry, N_prev scales with E*) must not be used: the step
+// then recomputes (N0/N)^(2/3) from the slip limits, as it does with no radius at all.
+TEST(MdCarriedState, RadiusInconsistentWithTheSlipLimitIsNotUsed) {
+  const double Estar = 3.5e10, Gstar = 1.4e10, Rstar = 1.5e-4, mu = 0.35, dt = 5.4e-9;
+  MdState h;
+  double N_prev = 0;
+  const Vec3 n(1, 0, 0);
+  auto hertz = [&](double ov, double& a) {
+    a = std::sqrt(Rstar * ov);
+    return 4.0 * Estar * a * a * a / (3.0 * Rstar);
+  };
+  for (int k = 1; k <= 150; ++k) {  // load and shear into micro-slip
+    double a;
+    const double N = hertz(6.3e-7 * std::sin(M_PI * k / 400.0), a);
+    md_step_for(true, Gstar, mu, N, N - N_prev, a, n, Vec3(0, 0.05 * dt, 0), k == 1 ? a : 0.0, h);
+    N_prev = N;
+  }
+  double a;
+  const double N = hertz(6.3e-7 * std::sin(M_PI * 151 / 400.0), a);
+  MdState wrong = h, none = h;
+  wrong.a_prev *= 10.0;  // a radius that does not go with N_prev
+  none.a_prev = 0.0;
+  const Vec3 T1 = md_step_for(true, Gstar, mu, N, N - N_prev, a, n, Vec3(0, 0.05 * dt, 0), 0.0, wrong);
+  const Vec3 T2 = md_step_for(true, Gstar, mu, N, N - N_prev, a, n, Vec3(0, 0.05 * dt, 0), 0.0, none);
+  EXPECT_LT((T1 - T2).norm(), 1e-12 * mu * N);
+  EXPECT_GT(h.a_prev, 0.0);
+}
