@@ -27,6 +27,8 @@
 // Cost (ours, same rules to rounding): the start-of-step radius a0 is last step's (history),
 // so (N0/N)^(2/3) = (a0/a)^2 needs no cube root; in quasi-2D theta at a step's start is last
 // step's end theta (history; -1 after guard, onset and Masing steps, which recompute it).
+// One difference beyond rounding: after a slide the carried theta is exactly 0, where the
+// recomputation took the cube root of rounding noise (~5e-6), seen in a reversal's shift.
 // 3D (§2.2 caveat, §2.3): the scalar rules act along a loading axis e, set by the first
 // displacement and re-set to the force direction whenever the contact slides; T and e are
 // rotated into the current tangent plane each step (magnitude preserved, Luding 2008 eq. 17).
