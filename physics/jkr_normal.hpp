@@ -69,7 +69,7 @@ struct JkrNormal {
   // monotonically. Start: sqrt(a_guess) (last step's radius) if right of x_f, else
   // x0 = (|alpha| R*)^(1/4) + C^(1/3), where f(x0) >= 0. Stops when the next correction would
   // be below half an ulp (Newton's error after a step d is f''/(2 f') d^2 = 6 x^2 d^2 / f'), or,
-  // right of the root, when x no longer decreases (the ill-conditioned end near x_f).
+  // after the first step, when x no longer decreases (the ill-conditioned end near x_f).
   // Returns x = sqrt(a) (compute() uses a^(3/2) = x^3); iterations: Newton steps taken.
   static double contact_radius_sqrt(const Params& p, double Rstar, double alpha, double a_guess,
                                     int* iterations = nullptr) {
