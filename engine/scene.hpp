@@ -53,7 +53,7 @@ struct SceneSpec {
   double dt = 0;                       // s
   // Neighbour (Verlet) list skin as a fraction of the smallest radius: candidate pairs within
   // r_i + r_j + range + skin are listed and re-tested each step until some particle has moved
-  // 0.45 skin; 0 scans the cells every step. The contact list is the same either way.
+  // 0.45 skin; 0 rebuilds the list whenever a particle has moved. Same bits either way.
   double neighbour_skin_fraction = 0.2;
   double overlap_tolerance = 1e-3;     // initial overlap allowed, fraction of the smaller radius
   // Blow-up guard: an overlap above this fraction of the smaller radius stops the run.

@@ -1,13 +1,16 @@
 #pragma once
 // The templated step loop SimulationT<Dim, Law> (architecture.md "Data flow of one step"):
 //   1. sort the store by cell (stable counting sort, one permutation for every field)
-//   2. detect pairs over the half stencil of cells, in parallel over contiguous particle blocks
-//      (from a neighbour list with a skin, rebuilt from the cells when needed: same pairs)
-//   3+4. per contact: fetch last step's history by id key, compute the law into its own slot
-//   5+6. per particle: gather its contacts in a fixed order, integrate paper eq. 1-4
-// Steps 2-6 give identical bits for any thread count: the contact list is the concatenation
-// of per-block lists in block order (= one serial pass), every contact writes only its own
-// slot, and each particle sums its contacts in a fixed order. No floating-point atomics.
+//   2. pair slots: the neighbour list (pairs within reach + skin over the half stencil of
+//      cells), each pair once, holding the pair's history; rebuilt when a particle has moved
+//      0.45 skin, the history carried to the new slots by id key. Wall contacts are detected
+//      from each cell's wall list every step, their history found by id key.
+//   3+4. per slot in range and per wall contact: the law, last step's history in, this step's out
+//   5+6. per particle: gather its contacts (pairs by ascending partner id, then walls in wall
+//      order), integrate paper eq. 1-4
+// Every bit is independent of the thread count and of when the list was built: a pair's law
+// sees only its own history and geometry, and each particle sums its forces in an order fixed
+// by ids. No floating-point atomics.
 #include <omp.h>
 
 #include <algorithm>
@@ -98,17 +101,17 @@ class SimulationT final : public Simulation {
   const PhaseTimes& phase_times() const override { return times_; }
 
   void remove_particles(const std::vector<char>& keep) override {
-    if (nb_valid_) {  // the list keeps its rows; a removed particle's row maps to 0
+    if (nb_valid_) {  // the list keeps its rows; a removed particle's row is dead
       size_t w = 0;
       for (size_t k = 0; k < keep.size(); ++k) {
-        if (!keep[k]) cur_[row_of_[k]] = 0;  // never a candidate (see detect)
+        if (!keep[k]) kill_row(row_of_[k]);
         else row_of_[w++] = row_of_[k];
       }
       row_of_.resize(w);
       cur_valid_ = false;
     }
     st_.compact(keep);
-    size_t w = 0;  // keep the link to last step's contact list
+    size_t w = 0;  // keep the link to last step's wall contact list
     for (size_t k = 0; k < keep.size(); ++k)
       if (keep[k]) prev_index_[w++] = prev_index_[k];
     prev_index_.resize(w);
@@ -125,28 +128,40 @@ class SimulationT final : public Simulation {
     return e;
   }
 
+  // Pairs in ascending (a, b) and walls in list order: the same file whatever the thread
+  // count or the neighbour list's history.
   ContactState export_contacts(bool walls) const override {
-    const auto& C = walls ? wc_ : pc_;
     ContactState s;
-    s.a = C.key_a;
-    s.b = C.key_b;
     History h0{};
     h0.visit([&](const char* name, auto& v, const char* unit) {
       s.columns.push_back({name, unit, {}, static_cast<double>(v)});
-      s.columns.back().values.reserve(C.hist.size());
     });
-    for (const History& hc : C.hist) {
+    auto put = [&s](const History& hc) {
       History h = hc;
       size_t col = 0;
       h.visit([&](const char*, auto& v, const char*) {
         s.columns[col++].values.push_back(static_cast<double>(v));
       });
+    };
+    if (walls) {
+      s.a = wc_.key_a, s.b = wc_.key_b;
+      for (const History& h : wc_.hist) put(h);
+    } else if (stash_valid_) {
+      s.a = stash_a_, s.b = stash_b_;
+      for (const History& h : stash_hist_) put(h);
+    } else {
+      std::vector<uint32_t> live;
+      for (uint32_t k = 0; k < sl_.live.size(); ++k)
+        if (sl_.live[k]) live.push_back(k);
+      std::sort(live.begin(), live.end(), [this](uint32_t u, uint32_t v) {
+        return sl_.a[u] != sl_.a[v] ? sl_.a[u] < sl_.a[v] : sl_.b[u] < sl_.b[v];
+      });
+      for (uint32_t k : live) s.a.push_back(sl_.a[k]), s.b.push_back(sl_.b[k]), put(sl_.hist[k]);
     }
     return s;
   }
 
   void import_contacts(bool walls, const ContactState& s) override {
-    auto& C = walls ? wc_ : pc_;
     const size_t n = s.a.size();
     std::vector<std::string> names;
     History probe{};
@@ -161,29 +176,33 @@ class SimulationT final : public Simulation {
                          s.columns[c].name + "' with " +
                          std::to_string(s.columns[c].values.size()) + " rows, expected '" +
                          names[c] + "' with " + std::to_string(n));
-    C.key_a = s.a;
-    C.key_b = s.b;
-    energy_window_.clear();
-    C.hist.assign(n, History{});
-    prev_valid_ = false;  // the imported list is found by id at the next step
+    std::vector<History> hist(n, History{});
     for (size_t k = 0; k < n; ++k) {
       size_t col = 0;
-      C.hist[k].visit([&](const char*, auto& v, const char*) {
+      hist[k].visit([&](const char*, auto& v, const char*) {
         v = static_cast<std::decay_t<decltype(v)>>(s.columns[col++].values[k]);
       });
+    }
+    energy_window_.clear();
+    if (walls) {
+      wc_.key_a = s.a, wc_.key_b = s.b, wc_.hist = std::move(hist);
+      prev_valid_ = false;  // the imported list is found by id at the next step
+    } else {  // carried into the slots by id key when the list is built at the next step
+      stash_a_ = s.a, stash_b_ = s.b, stash_hist_ = std::move(hist);
+      stash_valid_ = true, nb_valid_ = false;
     }
   }
 
  private:
-  // Contact list with history, double-buffered across steps.
+  // Wall contact list with history, double-buffered across steps.
   struct Contacts {
-    std::vector<uint32_t> p, q;             // store indices (pairs: p < q; walls: q = wall)
-    std::vector<uint32_t> key_a, key_b;     // id keys of the current list
+    std::vector<uint32_t> p, q;             // store index, wall index
+    std::vector<uint32_t> key_a, key_b;     // id keys of the current list (particle id, wall)
     std::vector<History> hist;              // history of the current list
     std::vector<uint32_t> old_a, old_b;     // keys of last step
     std::vector<History> old_hist;          // history of last step
     std::vector<double> f[3], c[3];         // force on p, and n x T (torque / radius)
-    std::vector<uint32_t> start;            // per particle: first contact where it is p
+    std::vector<uint32_t> start;            // per particle: its first contact
     std::vector<uint32_t> old_start;        // the same for last step's list (last step's indices)
     HistoryMap map;                         // fallback lookup by id (after import_contacts)
     std::vector<std::vector<uint32_t>> tl_p, tl_q;  // per-thread detection buffers
@@ -191,6 +210,26 @@ class SimulationT final : public Simulation {
       key_a.swap(old_a), key_b.swap(old_b), hist.swap(old_hist), start.swap(old_start);
     }
   };
+
+  // Pair slots: the neighbour list's pairs, each once, i = the lower id. A slot's history
+  // is double-buffered (last step's in, this step's out), so a failed step leaves the last
+  // completed one; it is meaningful only while the pair is in range (live).
+  struct Slots {
+    std::vector<uint32_t> ri, rj;            // rows of i and j
+    std::vector<uint32_t> a, b;              // ids of i and j (a < b)
+    std::vector<History> hist, old_hist;     // this step's / last step's
+    std::vector<uint8_t> live, old_live;     // in range this step / last step
+    std::vector<double> f[3], c[3];          // force on i, n x T (torque / radius)
+    std::vector<uint32_t> g_start, g_list;   // by row: 2 slot + (row is j), ascending partner id
+    void rotate_buffers() { hist.swap(old_hist), live.swap(old_live); }
+  };
+  static constexpr uint32_t kDead = 0xffffffffu;  // cur_ of a removed particle's row
+
+  // A removed particle's row: never again a partner; its slots hold no contact.
+  void kill_row(uint32_t row) {
+    cur_[row] = kDead;
+    for (uint32_t k = sl_.g_start[row]; k < sl_.g_start[row + 1]; ++k) sl_.live[sl_.g_list[k] >> 1] = 0;
+  }
 
   static double secs(Clock::time_point t0) {
     return std::chrono::duration<double>(Clock::now() - t0).count();
@@ -397,99 +436,33 @@ class SimulationT final : public Simulation {
     return true;
   }
 
-  // Pairs over the forward half stencil, walls from the cell's wall list, in one parallel
-  // region. In a cell-sorted store the forward cells of a row are contiguous, so the stencil
-  // is 2 particle ranges in 2D and 5 in 3D. With a neighbour list (skin_ > 0) the pairs of p
-  // are its listed candidates q > p, tested the same way and put in ascending q: the list
-  // is, bit for bit, the one the cell scan gives (each p's q ascending), however often the
-  // neighbour list is rebuilt -- so a restart, which rebuilds it, changes nothing.
+  // The pair slots (rebuilt when needed) and this step's wall contacts, from each cell's wall
+  // list, in one parallel region.
   void detect() {
     const long n = static_cast<long>(st_.size());
     const int nt = omp_get_max_threads();
-    const bool use_list = skin_ > 0.0;
     // Valid while no particle has moved 0.45 skin since the build: a pair that was farther
     // apart than r_p + r_q + range + skin is then still farther than r_p + r_q + range.
-    if (use_list && (!nb_valid_ || 4.0 * max_disp2_ > 0.81 * skin_ * skin_)) build_neighbours();
-    const bool set_cur = use_list && !cur_valid_;
-    for (Contacts* C : {&pc_, &wc_}) C->tl_p.resize(nt), C->tl_q.resize(nt), C->start.resize(n + 1);
-    rev_start_.resize(n + 1), rev_count_.resize(n), rev_cursor_.resize(n), rev_block_tot_.resize(nt);
+    if (!nb_valid_ || 4.0 * max_disp2_ > 0.81 * skin_ * skin_) build_neighbours();
+    const bool set_cur = !cur_valid_;
+    wc_.tl_p.resize(nt), wc_.tl_q.resize(nt), wc_.start.resize(n + 1);
     const double range = range_;
-    const long nx = ncell_[0], ny = ncell_[1], nz = ncell_[2];
-    const double* __restrict X = st_.x.data();
-    const double* __restrict Y = st_.y.data();
-    const double* __restrict Z = st_.z.data();
-    const double* __restrict Rad = st_.radius.data();
 #pragma omp parallel num_threads(nt)
     {
       const int t = omp_get_thread_num();
       const long b = n * t / nt, e = n * (t + 1) / nt;
-      if (set_cur) {  // by row: this step's store index (removed rows were set to 0)
+      if (set_cur) {  // by row: this step's store index (removed rows stay kDead)
 #pragma omp for schedule(static)
         for (long k = 0; k < n; ++k) cur_[row_of_[k]] = uint32_t(k);
       }
       // The append buffers are moved onto this thread's stack for the loop: the vector objects
       // in tl_p/tl_q sit side by side, and every push_back writes the end pointer, so two
       // threads appending through them share (and bounce) one cache line.
-      std::vector<uint32_t> lp, lq, wp, wq;
-      lp.swap(pc_.tl_p[t]), lq.swap(pc_.tl_q[t]), wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
+      std::vector<uint32_t> wp, wq;
+      wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
       wp.clear(), wq.clear();
-      // Pairs are written through raw pointers into lp/lq sized ahead of need (trimmed to np
-      // after the loop): no push_back per pair.
-      size_t np = 0;
-      auto room = [&lp, &lq, &np](size_t extra) {
-        if (np + extra > lq.size()) lq.resize(2 * (np + extra)), lp.resize(lq.size());
-      };
       for (long p = b; p < e; ++p) {
-        const double xp = X[p], yp = Y[p], zp = Z[p], rp = Rad[p] + range;
-        uint32_t cnt = 0;
-        auto hit = [X, Y, Z, Rad, xp, yp, zp, rp](uint32_t q) {
-          const double dx = X[q] - xp, dy = Y[q] - yp;
-          double d2 = dx * dx + dy * dy;
-          if (Dim == 3) {
-            const double dz = Z[q] - zp;
-            d2 += dz * dz;
-          }
-          const double rr = rp + Rad[q];
-          return d2 < rr * rr;
-        };
         const uint32_t c = cell_[p];
-        if (use_list) {
-          const uint32_t a = row_of_[p], k0 = nb_start_[a], k1 = nb_start_[a + 1];
-          room(k1 - k0);
-          uint32_t* out = lq.data() + np;
-          // Branch-free: each candidate is stored and kept only if it follows p and touches
-          // (both outcomes are close to random, so branches on them mispredict).
-          for (uint32_t k = k0; k < k1; ++k) {
-            const uint32_t q = cur_[nb_[k]];
-            out[cnt] = q;
-            cnt += uint32_t(q > uint32_t(p)) & uint32_t(hit(q));
-          }
-          for (uint32_t u = 1; u < cnt; ++u)  // insertion sort: a few entries
-            for (uint32_t v = u; v > 0 && out[v - 1] > out[v]; --v) std::swap(out[v - 1], out[v]);
-        } else {
-          auto test_range = [&](uint32_t q0, uint32_t q1) {
-            if (q1 <= q0) return;
-            room(cnt + (q1 - q0));
-            uint32_t* out = lq.data() + np;
-            for (uint32_t q = q0; q < q1; ++q) out[cnt] = q, cnt += uint32_t(hit(q));
-          };
-          // cell coordinates from the position (a multiply, not three integer divisions)
-          const long cx = cell_coord(xp, 0), cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
-          const long x0 = std::max<long>(cx - 1, 0), x1 = std::min<long>(cx + 1, nx - 1);
-          // own cell after p, and the cell to the right: one range
-          test_range(uint32_t(p + 1), cell_start_[c + (cx + 1 < nx ? 2 : 1)]);
-          auto row = [&](long y, long z) {  // cells (x0..x1, y, z)
-            if (y < 0 || y >= ny || z >= nz) return;
-            const long r0 = x0 + nx * (y + ny * z);
-            test_range(cell_start_[r0], cell_start_[r0 + (x1 - x0) + 1]);
-          };
-          row(cy + 1, cz);
-          if (Dim == 3)
-            for (long y = cy - 1; y <= cy + 1; ++y) row(y, cz + 1);
-        }
-        std::fill_n(lp.data() + np, cnt, uint32_t(p));
-        np += cnt;
-        pc_.start[p + 1] = cnt;
         uint32_t wcnt = 0;
         for (uint32_t s = cell_walls_start_[c]; s < cell_walls_start_[c + 1]; ++s) {
           const uint32_t w = cell_walls_[s];
@@ -501,22 +474,19 @@ class SimulationT final : public Simulation {
         }
         wc_.start[p + 1] = wcnt;
       }
-      lp.resize(np), lq.resize(np);
-      lp.swap(pc_.tl_p[t]), lq.swap(pc_.tl_q[t]), wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
+      wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
 #pragma omp barrier
-      concat(pc_, n, t, nt, off_p_);
       concat(wc_, n, t, nt, off_w_);
-#pragma omp barrier
-      reverse_block(n, t, nt);
     }
-    if (set_cur) cur_valid_ = true;
+    cur_valid_ = true;
   }
 
   // Neighbour list: every pair closer than r_p + r_q + range + skin, found over the forward
-  // cells within that reach (K cells per axis), in both directions, in rows = the store order
-  // of the build (so a step walks it nearly in sequence); row_of_ follows the particles through
-  // sorts and removals, cur_ maps a row to its particle's store index now. Positions by row
-  // for the displacement test in sort_by_cell.
+  // cells within that reach (K cells per axis), as slots in the store order of the build (so
+  // a step walks them nearly in sequence); rows = the store indices at the build, row_of_
+  // follows the particles through sorts and removals, cur_ maps a row to its store index now.
+  // Last step's history (or an imported list) moves to the new slots by id key; positions by
+  // row for the displacement test in sort_by_cell.
   void build_neighbours() {
     const long n = static_cast<long>(st_.size());
     const int nt = omp_get_max_threads();
@@ -527,9 +497,9 @@ class SimulationT final : public Simulation {
     for (int d = 0; d < 3; ++d)
       K[d] = (Dim == 2 && d == 2) ? 0 : std::max<long>(1, long(std::ceil(reach * inv_cell_[d] * (1.0 + 1e-12))));
     const long nx = ncell_[0], ny = ncell_[1], nz = ncell_[2];
-    const double range_skin = range_ + skin_;
+    // A superset of the step's test (r_i + r_j) + range, whatever the rounding, for skin 0.
+    const double range_skin = (range_ + skin_) * (1.0 + 1e-12) + 1e-12 * rmax_;
     nb_tl_.resize(nt);
-    std::vector<uint32_t> count(n + 1, 0);
 #pragma omp parallel num_threads(nt)
     {
       const int t = omp_get_thread_num();
@@ -548,7 +518,7 @@ class SimulationT final : public Simulation {
           for (uint32_t q = q0; q < q1; ++q) {
             const double dx = st_.x[q] - xp, dy = st_.y[q] - yp, dz = st_.z[q] - zp;
             const double rr = rp + st_.radius[q];
-            if (dx * dx + dy * dy + dz * dz < rr * rr) ab.push_back(a), ab.push_back(q);
+            if (dx * dx + dy * dy + dz * dz <= rr * rr) ab.push_back(a), ab.push_back(q);
           }
         };
         const long cx = cell_coord(xp, 0), cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
@@ -566,45 +536,49 @@ class SimulationT final : public Simulation {
       }
       ab.swap(nb_tl_[t]);
     }
-    // CSR by row, both directions (the order inside a list does not matter: detect sorts).
+    // The source of the history: an imported list, else last step's slots.
+    const bool from_stash = stash_valid_;
+    const std::vector<uint32_t>& src_a = from_stash ? stash_a_ : sl_.a;
+    const std::vector<uint32_t>& src_b = from_stash ? stash_b_ : sl_.b;
+    const std::vector<History>& src_h = from_stash ? stash_hist_ : sl_.old_hist;
+    uint32_t n_ids = 0;
+    for (uint32_t a : src_a) n_ids = std::max(n_ids, a + 1);
+    HistoryMap src;
+    src.build(src_a, src_b, n_ids);
+    Slots S;
+    size_t m = 0;
+    for (const auto& ab : nb_tl_) m += ab.size() / 2;
+    S.ri.resize(m), S.rj.resize(m), S.a.resize(m), S.b.resize(m);
+    S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
+    for (int d = 0; d < 3; ++d) S.f[d].assign(m, 0.0), S.c[d].assign(m, 0.0);
+    S.g_start.assign(n + 1, 0);
+    size_t k = 0;
     for (const auto& ab : nb_tl_)
-      for (size_t k = 0; k < ab.size(); k += 2) ++count[ab[k] + 1], ++count[ab[k + 1] + 1];
-    for (long a = 0; a < n; ++a) count[a + 1] += count[a];
-    nb_start_ = count;
-    nb_.resize(count[n]);
-    for (const auto& ab : nb_tl_)
-      for (size_t k = 0; k < ab.size(); k += 2) nb_[count[ab[k]]++] = ab[k + 1], nb_[count[ab[k + 1]]++] = ab[k];
+      for (size_t u = 0; u < ab.size(); u += 2, ++k) {
+        const uint32_t p = ab[u], q = ab[u + 1];
+        const bool flip = st_.id[q] < st_.id[p];
+        S.ri[k] = flip ? q : p, S.rj[k] = flip ? p : q;
+        S.a[k] = st_.id[S.ri[k]], S.b[k] = st_.id[S.rj[k]];
+        const int64_t old = src.find(S.a[k], S.b[k]);
+        if (old >= 0 && (from_stash || sl_.old_live[old]))
+          S.old_hist[k] = src_h[old], S.old_live[k] = 1;
+        ++S.g_start[p + 1], ++S.g_start[q + 1];
+      }
+    for (long r = 0; r < n; ++r) S.g_start[r + 1] += S.g_start[r];
+    S.g_list.resize(S.g_start[n]);
+    std::vector<uint32_t> fill(S.g_start.begin(), S.g_start.end() - 1);
+    for (uint32_t s = 0; s < m; ++s)
+      S.g_list[fill[S.ri[s]]++] = 2 * s, S.g_list[fill[S.rj[s]]++] = 2 * s + 1;
+    auto partner = [&S](uint32_t e) { return (e & 1) ? S.a[e >> 1] : S.b[e >> 1]; };
+    for (long r = 0; r < n; ++r)  // insertion sort: a few entries per row
+      for (uint32_t u = S.g_start[r] + 1; u < S.g_start[r + 1]; ++u)
+        for (uint32_t v = u; v > S.g_start[r] && partner(S.g_list[v - 1]) > partner(S.g_list[v]); --v)
+          std::swap(S.g_list[v - 1], S.g_list[v]);
+    sl_ = std::move(S);
+    stash_valid_ = false;
+    stash_a_.clear(), stash_b_.clear(), stash_hist_.clear();
     nb_valid_ = true, cur_valid_ = true;
     ++times_.neighbour_builds;
-  }
-
-  // Reverse index for the particles q of this thread's block [b, e): the pair contacts where
-  // q is second, in ascending contact order. Their first particles lie in the backward
-  // stencil of q's cell, so only the contacts of particles from cell c(b) - reach on are read.
-  void reverse_block(long n, int t, int nt) {
-    const long b = n * t / nt, e = n * (t + 1) / nt;
-    if (t == 0) rev_start_[0] = 0, rev_list_.resize(pc_.p.size());
-    const long reach = Dim == 2 ? ncell_[0] + 1 : ncell_[0] * ncell_[1] + ncell_[0] + 1;
-    const long c0 = b < e ? std::max<long>(0, long(cell_[b]) - reach) : 0;
-    const uint32_t k0 = b < e ? pc_.start[cell_start_[c0]] : 0, k1 = b < e ? pc_.start[e] : 0;
-    for (long q = b; q < e; ++q) rev_count_[q] = 0;
-    for (uint32_t k = k0; k < k1; ++k) {
-      const uint32_t q = pc_.q[k];
-      if (q >= uint32_t(b) && q < uint32_t(e)) ++rev_count_[q];
-    }
-    // Block offsets: the number of contacts whose q lies before b = contacts scanned by
-    // earlier blocks; computed from per-block totals after a barrier.
-    uint32_t tot = 0;
-    for (long q = b; q < e; ++q) tot += rev_count_[q];
-    rev_block_tot_[t] = tot;
-#pragma omp barrier
-    uint32_t acc = 0;
-    for (int u = 0; u < t; ++u) acc += rev_block_tot_[u];
-    for (long q = b; q < e; ++q) rev_cursor_[q] = acc, acc += rev_count_[q], rev_start_[q + 1] = acc;
-    for (uint32_t k = k0; k < k1; ++k) {
-      const uint32_t q = pc_.q[k];
-      if (q >= uint32_t(b) && q < uint32_t(e)) rev_list_[rev_cursor_[q]++] = k;
-    }
   }
 
   // Closest-point geometry of particle p against wall w: overlap and the unit normal from
@@ -630,27 +604,15 @@ class SimulationT final : public Simulation {
     }
   }
 
-  // ---- 3+4. history remap and forces ------------------------------------------------------
+  // ---- 3+4. forces ------------------------------------------------------------------------
   static void resize_slots(Contacts& C, size_t m) {
     C.key_a.resize(m), C.key_b.resize(m), C.hist.resize(m);
     for (int d = 0; d < 3; ++d) C.f[d].resize(m), C.c[d].resize(m);
   }
 
-  // Last step's slot of the pair with keys (a, b), now contact k at store indices p < q: it was
-  // listed under whichever of the two came first in last step's store. First guess: the same
-  // rank in that particle's range as k has in p's (right while p's earlier contacts persist),
-  // which spares the scan and its mispredicted exit.
-  int64_t find_old(const Contacts& C, uint32_t k, uint32_t p, uint32_t q, uint32_t a, uint32_t b) const {
-    const int64_t pp = prev_index_[p], pq = prev_index_[q];
-    if (pp < 0 || pq < 0) return -1;
-    const int64_t f = std::min(pp, pq);
-    const uint32_t s0 = C.old_start[f], s1 = C.old_start[f + 1];
-    const uint32_t g = s0 + (k - C.start[p]);
-    if (g < s1 && C.old_a[g] == a && C.old_b[g] == b) return g;
-    for (uint32_t u = s0; u < s1; ++u)
-      if (C.old_a[u] == a && C.old_b[u] == b) return u;
-    return -1;
-  }
+  // Last step's slot of wall contact (a, w), now contact k of particle p: it was listed under
+  // p's index in last step's store. First guess: the same rank in that range as k has in p's
+  // (right while p's earlier contacts persist), which spares the scan and its mispredicted exit.
   int64_t find_old_wall(const Contacts& C, uint32_t k, uint32_t p, uint32_t a, uint32_t w) const {
     const int64_t pp = prev_index_[p];
     if (pp < 0) return -1;
@@ -665,39 +627,60 @@ class SimulationT final : public Simulation {
   // Worksharing loops, called inside one parallel region; active and over (contacts whose
   // overlap exceeds stability.max_overlap_fraction of the smaller radius, tested without a
   // division) are the calling thread's reduction copies.
-  // In blocks of kBlock contacts: first every contact's keys, history and geometry, then every
-  // contact's law. Each geometry is a chain of a square root and divisions, as is each law;
-  // with the geometries of a block in one short loop the processor overlaps them, instead of
-  // waiting for each one before its law. Per contact the same operations: the same bits.
+  // In blocks of kBlock slots: first every slot's range test (branch-free: in range or not is
+  // close to random), then the geometry of those in range, then their laws. Each geometry is
+  // a chain of a square root and divisions, as is each law; with the geometries of a block in
+  // one short loop the processor overlaps them instead of waiting for each before its law.
+  // Guided schedule: the slots in range are not spread evenly over the list (an opening
+  // orifice empties the bottom's contacts first: 434 against 2308 in the two halves of the
+  // hard bench at step 2000), and a slot's law costs far more than its test. Any schedule
+  // gives the same bits (each slot writes only itself).
   static constexpr long kBlock = 16;
   void pair_forces(size_t& active, size_t& over) {
-    Contacts& C = pc_;
-    const long m = static_cast<long>(C.p.size());
+    Slots& S = sl_;
+    const long m = static_cast<long>(S.ri.size());
     const size_t nm = spec_.materials.size();
-    const double dt = dt_, lim = spec_.max_overlap_fraction;
-#pragma omp for schedule(static) nowait
+    const double dt = dt_, lim = spec_.max_overlap_fraction, range = range_;
+    const double* __restrict X = st_.x.data();
+    const double* __restrict Y = st_.y.data();
+    const double* __restrict Z = st_.z.data();
+    const double* __restrict Rad = st_.radius.data();
+#pragma omp for schedule(guided, 2) nowait
     for (long kb = 0; kb < m; kb += kBlock) {
       const long ke = std::min(m, kb + kBlock);
+      uint32_t sel[kBlock], I[kBlock], J[kBlock];
+      double D2[kBlock];
+      int cnt = 0;
+      for (long s = kb; s < ke; ++s) {
+        uint32_t i = cur_[S.ri[s]], j = cur_[S.rj[s]];
+        const bool dead = (i == kDead) | (j == kDead);
+        i = dead ? 0 : i, j = dead ? 0 : j;
+        const double dx = X[j] - X[i], dy = Y[j] - Y[i];
+        double d2 = dx * dx + dy * dy;
+        if constexpr (Dim == 3) {
+          const double dz = Z[j] - Z[i];
+          d2 += dz * dz;
+        }
+        const double rr = (Rad[i] + Rad[j]) + range;
+        const bool in = !dead & (d2 < rr * rr);
+        S.live[s] = in;
+        // The gather adds these +0 for a slot out of range (in quasi-2D it reads f_x, f_y, c_z).
+        for (int e = 0; e < Dim; ++e) S.f[e][s] = 0.0;
+        for (int e = Dim == 2 ? 2 : 0; e < 3; ++e) S.c[e][s] = 0.0;
+        sel[cnt] = uint32_t(s), I[cnt] = i, J[cnt] = j, D2[cnt] = d2;
+        cnt += in;
+      }
       physics::ContactGeom G[kBlock];
       size_t mat[kBlock];  // index into pp_params_
-      bool flp[kBlock];
-      for (long k = kb; k < ke; ++k) {
-        const long u = k - kb;
-        const uint32_t p = C.p[k], q = C.q[k];
-        const bool flip = st_.id[q] < st_.id[p];  // i = lower id
-        const uint32_t i = flip ? q : p, j = flip ? p : q;
-        const uint32_t a = st_.id[i], b = st_.id[j];
-        C.key_a[k] = a, C.key_b[k] = b;
-        const int64_t old = prev_valid_ ? find_old(C, uint32_t(k), p, q, a, b) : C.map.find(a, b);
-        C.hist[k] = old >= 0 ? C.old_hist[old] : History{};
-        const double ri = st_.radius[i], rj = st_.radius[j];
+      for (int u = 0; u < cnt; ++u) {
+        const uint32_t i = I[u], j = J[u];
+        const double ri = Rad[i], rj = Rad[j];
         physics::ContactGeom& g = G[u];
-        double dist;
+        const double dist = std::sqrt(D2[u]);
         if constexpr (Dim == 2) {
           // In-plane scalars: the same values, bit for bit, as the 3-vector form below (every
           // z term is an exact zero), without the z work.
-          const double dx = st_.x[j] - st_.x[i], dy = st_.y[j] - st_.y[i];
-          dist = std::sqrt(dx * dx + dy * dy);
+          const double dx = X[j] - X[i], dy = Y[j] - Y[i];
           const double nx = dx / dist, ny = dy / dist;
           g.n = Vec3(nx, ny, 0.0);
           const double W = ri * st_.wz[i] + rj * st_.wz[j];  // (ri wi + rj wj) x n = W (-ny, nx)
@@ -706,9 +689,7 @@ class SimulationT final : public Simulation {
           g.vn = vcx * nx + vcy * ny;
           g.vt = Vec3(vcx - g.vn * nx, vcy - g.vn * ny, 0.0);
         } else {
-          const Vec3 xi(st_.x[i], st_.y[i], st_.z[i]), xj(st_.x[j], st_.y[j], st_.z[j]);
-          const Vec3 d = xj - xi;
-          dist = d.norm();
+          const Vec3 d(X[j] - X[i], Y[j] - Y[i], Z[j] - Z[i]);
           g.n = d / dist;
           const Vec3 vi(st_.vx[i], st_.vy[i], st_.vz[i]), vj(st_.vx[j], st_.vy[j], st_.vz[j]);
           const Vec3 wi(st_.wx[i], st_.wy[i], st_.wz[i]), wj(st_.wx[j], st_.wy[j], st_.wz[j]);
@@ -723,20 +704,20 @@ class SimulationT final : public Simulation {
         g.planar = Dim == 2;
         over += g.overlap > lim * std::min(ri, rj);
         mat[u] = size_t(st_.material[i]) * nm + size_t(st_.material[j]);
-        flp[u] = flip;
       }
-      for (long k = kb; k < ke; ++k) {
-        const long u = k - kb;
+      for (int u = 0; u < cnt; ++u) {
+        const uint32_t s = sel[u];
         const physics::ContactGeom& g = G[u];
-        const physics::ContactForce r = Law::compute(pp_params_[mat[u]], g, C.hist[k]);
+        History& h = S.hist[s];
+        h = S.old_live[s] ? S.old_hist[s] : History{};
+        const physics::ContactForce r = Law::compute(pp_params_[mat[u]], g, h);
         active += r.active;
-        const double s = flp[u] ? -1.0 : 1.0;  // stored force acts on p
         if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
-          C.f[0][k] = s * r.force[0], C.f[1][k] = s * r.force[1];
-          C.c[2][k] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
+          S.f[0][s] = r.force[0], S.f[1][s] = r.force[1];
+          S.c[2][s] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
         } else {
-          const Vec3 cvec = g.n.cross(r.tang);  // same for both orientations
-          for (int e = 0; e < 3; ++e) C.f[e][k] = s * r.force[e], C.c[e][k] = cvec[e];
+          const Vec3 cvec = g.n.cross(r.tang);
+          for (int e = 0; e < 3; ++e) S.f[e][s] = r.force[e], S.c[e][s] = cvec[e];
         }
       }
     }
@@ -775,30 +756,41 @@ class SimulationT final : public Simulation {
     }
   }
 
-  // Names the first contact (in list order) whose overlap exceeds the limit; throws RunError.
+  // Names the contact whose overlap exceeds the limit (the lowest key of those that do: the
+  // same whatever the thread count or the list's history); throws RunError.
   [[noreturn]] void overlap_error(bool walls) const {
-    const Contacts& C = walls ? wc_ : pc_;
-    for (size_t k = 0; k < C.p.size(); ++k) {
-      const uint32_t p = C.p[k], q = C.q[k];
-      double ov, rmin;
-      if (walls) {
+    const double lim = spec_.max_overlap_fraction;
+    auto fail = [&](double ov, double rmin, uint32_t id, const std::string& other) {
+      std::ostringstream m;
+      m.precision(6);
+      m << "overlap " << ov / rmin << " of the smaller radius between particle id " << id
+        << " and " << other << " at step " << step_ << " exceeds stability.max_overlap_fraction = "
+        << lim << ": the time step is too large for this contact, or the impact too violent";
+      throw RunError(m.str());
+    };
+    if (walls) {
+      for (size_t k = 0; k < wc_.p.size(); ++k) {
+        const uint32_t p = wc_.p[k], w = wc_.q[k];
+        double ov;
         Vec3 nrm;
-        wall_geometry(p, spec_.walls[q], ov, nrm);
-        rmin = st_.radius[p];
-      } else {
-        const Vec3 d(st_.x[q] - st_.x[p], st_.y[q] - st_.y[p], st_.z[q] - st_.z[p]);
-        ov = st_.radius[p] + st_.radius[q] - d.norm();
-        rmin = std::min(st_.radius[p], st_.radius[q]);
+        wall_geometry(p, spec_.walls[w], ov, nrm);
+        if (ov > lim * st_.radius[p])  // the test of wall_forces
+          fail(ov, st_.radius[p], st_.id[p], "wall '" + spec_.walls[w].name + "'");
       }
-      if (ov > spec_.max_overlap_fraction * rmin) {  // the test of pair_forces / wall_forces
-        std::ostringstream m;
-        m.precision(6);
-        m << "overlap " << ov / rmin << " of the smaller radius between particle id "
-          << st_.id[p] << " and " << (walls ? "wall '" + spec_.walls[q].name + "'" : "particle id " + std::to_string(st_.id[q]))
-          << " at step " << step_ << " exceeds stability.max_overlap_fraction = "
-          << spec_.max_overlap_fraction << ": the time step is too large for this contact, or the impact too violent";
-        throw RunError(m.str());
+    } else {
+      int64_t worst = -1;
+      double wov = 0, wr = 0;
+      for (size_t s = 0; s < sl_.live.size(); ++s) {
+        if (!sl_.live[s]) continue;
+        const uint32_t i = cur_[sl_.ri[s]], j = cur_[sl_.rj[s]];
+        const double dx = st_.x[j] - st_.x[i], dy = st_.y[j] - st_.y[i], dz = st_.z[j] - st_.z[i];
+        const double ri = st_.radius[i], rj = st_.radius[j];
+        const double ov = ri + rj - std::sqrt(dx * dx + dy * dy + dz * dz);
+        const bool lower = worst < 0 || sl_.a[s] < sl_.a[worst] ||
+                           (sl_.a[s] == sl_.a[worst] && sl_.b[s] < sl_.b[worst]);
+        if (ov > lim * std::min(ri, rj) && lower) worst = int64_t(s), wov = ov, wr = std::min(ri, rj);
       }
+      if (worst >= 0) fail(wov, wr, sl_.a[worst], "particle id " + std::to_string(sl_.b[worst]));
     }
     throw RunError("overlap limit exceeded at step " + std::to_string(step_));
   }
@@ -828,18 +820,23 @@ class SimulationT final : public Simulation {
     for (size_t p = 0; p < st_.size(); ++p)
       e.gravity -= st_.mass[p] * (g[0] * st_.x[p] + g[1] * st_.y[p] + g[2] * st_.z[p]);
     const size_t nm = spec_.materials.size(), nw = spec_.walls.size();
-    for (size_t k = 0; k < pc_.p.size(); ++k) {
-      const uint32_t i = pc_.p[k], j = pc_.q[k];
-      physics::ContactGeom g2;
-      const Vec3 d(st_.x[j] - st_.x[i], st_.y[j] - st_.y[i], st_.z[j] - st_.z[i]);
-      const double ri = st_.radius[i], rj = st_.radius[j];
-      g2.overlap = ri + rj - d.norm();
-      g2.Rstar = ri * rj / (ri + rj);
-      g2.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
-      g2.n = d.normalized(), g2.dt = dt_, g2.planar = Dim == 2;
-      const uint32_t a = st_.id[i] < st_.id[j] ? i : j, b = a == i ? j : i;
-      const double u = Law::energy(pp_params_[st_.material[a] * nm + st_.material[b]], g2, pc_.hist[k]);
-      e.contacts += u, e.contacts_abs += std::abs(u);
+    // Pairs by store index of i, then ascending partner id: a fixed order for a given store.
+    for (size_t p = 0; p < st_.size(); ++p) {
+      const uint32_t row = row_of_[p];
+      for (uint32_t k = sl_.g_start[row]; k < sl_.g_start[row + 1]; ++k) {
+        const uint32_t ent = sl_.g_list[k], s = ent >> 1;
+        if ((ent & 1) || !sl_.live[s]) continue;
+        const uint32_t i = uint32_t(p), j = cur_[sl_.rj[s]];
+        physics::ContactGeom g2;
+        const Vec3 d(st_.x[j] - st_.x[i], st_.y[j] - st_.y[i], st_.z[j] - st_.z[i]);
+        const double ri = st_.radius[i], rj = st_.radius[j];
+        g2.overlap = ri + rj - d.norm();
+        g2.Rstar = ri * rj / (ri + rj);
+        g2.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
+        g2.n = d.normalized(), g2.dt = dt_, g2.planar = Dim == 2;
+        const double u = Law::energy(pp_params_[st_.material[i] * nm + st_.material[j]], g2, sl_.hist[s]);
+        e.contacts += u, e.contacts_abs += std::abs(u);
+      }
     }
     for (size_t k = 0; k < wc_.p.size(); ++k) {
       const uint32_t p = wc_.p[k], w = wc_.q[k];
@@ -889,8 +886,11 @@ class SimulationT final : public Simulation {
   // c = damping (1/s) or beta/m (Absolute); likewise for spin with I.
   void gather_integrate() {
     const long n = static_cast<long>(st_.size());
-    const auto& P = pc_;
     const auto& W = wc_;
+    const uint32_t* __restrict gs = sl_.g_start.data();
+    const uint32_t* __restrict gl = sl_.g_list.data();
+    const double* sf[3] = {sl_.f[0].data(), sl_.f[1].data(), sl_.f[2].data()};
+    const double* sc[3] = {sl_.c[0].data(), sl_.c[1].data(), sl_.c[2].data()};
     const double dt = dt_;
     const bool absolute = spec_.damping_kind == DampingKind::Absolute;
     const double beta = spec_.damping;
@@ -906,17 +906,18 @@ class SimulationT final : public Simulation {
 #pragma omp for schedule(static) reduction(min : bad_force)
       for (long p = 0; p < n; ++p) {
         const double m = st_.mass[p], r = st_.radius[p];
-        double F[3] = {m * g[0], m * g[1], m * g[2]}, T[3] = {0, 0, 0};
+        double F[3] = {m * g[0] + 0.0, m * g[1] + 0.0, m * g[2] + 0.0}, T[3] = {0, 0, 0};
         // Quasi-2D: forces lie in the plane and torques along z, so only those are summed.
         constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
-        for (uint32_t k = P.start[p]; k < P.start[p + 1]; ++k) {
-          for (int e = f0; e < f1; ++e) F[e] += P.f[e][k];
-          for (int e = t0; e < 3; ++e) T[e] += r * P.c[e][k];
-        }
-        for (uint32_t s = rev_start_[p]; s < rev_start_[p + 1]; ++s) {
-          const uint32_t k = rev_list_[s];
-          for (int e = f0; e < f1; ++e) F[e] -= P.f[e][k];
-          for (int e = t0; e < 3; ++e) T[e] += r * P.c[e][k];
+        // Pairs in ascending partner id, branch-free: a slot out of range holds f = c = +0,
+        // and adding +-0 changes no sum here (F and T start from m g + 0 and 0, never -0, and a
+        // sum is -0 only if both terms are); F + (-1) f = F - f exactly.
+        const uint32_t row = row_of_[p];
+        for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
+          const uint32_t ent = gl[k], s = ent >> 1;
+          const double sg = 1.0 - 2.0 * double(ent & 1);
+          for (int e = f0; e < f1; ++e) F[e] += sg * sf[e][s];
+          for (int e = t0; e < 3; ++e) T[e] += r * sc[e][s];
         }
         for (uint32_t k = W.start[p]; k < W.start[p + 1]; ++k) {
           for (int e = f0; e < f1; ++e) F[e] += W.f[e][k];
@@ -965,14 +966,14 @@ class SimulationT final : public Simulation {
     times_.sort += secs(t0);
 
     t0 = Clock::now();
-    pc_.rotate_buffers();
+    sl_.rotate_buffers();
     wc_.rotate_buffers();
     try {
       forces_and_motion(t0);
     } catch (const RunError&) {
       // Leave the state of the last completed step (particles untouched: the guards throw
       // before integrating), with its contact lists, for the diagnostic checkpoint.
-      pc_.rotate_buffers();
+      sl_.rotate_buffers();
       wc_.rotate_buffers();
       prev_valid_ = false;
       cells_valid_ = false;
@@ -991,15 +992,11 @@ class SimulationT final : public Simulation {
   }
 
   void forces_and_motion(Clock::time_point t0) {
-    if (!prev_valid_) {
-      pc_.map.build(pc_.old_a, pc_.old_b, n_ids_);
-      wc_.map.build(wc_.old_a, wc_.old_b, n_ids_);
-    }
+    if (!prev_valid_) wc_.map.build(wc_.old_a, wc_.old_b, n_ids_);
     detect();
     times_.detect += secs(t0);
 
     t0 = Clock::now();
-    resize_slots(pc_, pc_.p.size());
     resize_slots(wc_, wc_.p.size());
     size_t ap = 0, aw = 0;
     size_t over_p = 0, over_w = 0;
@@ -1031,26 +1028,28 @@ class SimulationT final : public Simulation {
   double range_ = 0;
   double rmax_ = 0;
   // neighbour list (detect, build_neighbours)
-  double skin_ = 0;                      // m; 0: scan the cells every step
-  std::vector<uint32_t> nb_start_, nb_;  // by row: the candidates' rows
+  double skin_ = 0;                      // m; 0: rebuilt whenever a particle moved
+  Slots sl_;                             // its pairs
+  std::vector<uint32_t> stash_a_, stash_b_;  // an imported pair list, until the next build
+  std::vector<History> stash_hist_;
+  bool stash_valid_ = false;
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
   std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row
-  std::vector<uint32_t> cur_;            // by row: store index now (0 if removed)
+  std::vector<uint32_t> cur_;            // by row: store index now (kDead if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
   bool nb_valid_ = false, cur_valid_ = false;
   std::vector<uint32_t> cell_, cell_new_, cell_start_, perm_, cursor_;
   std::vector<uint32_t> cell_walls_start_, cell_walls_;  // per cell: walls within reach
-  std::vector<size_t> off_p_, off_w_;
-  // prev_index_[p]: the store index particle p had when last step's contacts were listed
-  // (-1: not present). Composed through sorts and removals; lets the history remap look in
+  std::vector<size_t> off_w_;
+  // prev_index_[p]: the store index particle p had when last step's wall contacts were listed
+  // (-1: not present). Composed through sorts and removals; lets the wall history look in
   // last step's per-particle ranges instead of building an id index every step.
   std::vector<int64_t> prev_index_, prev_tmp_;
   bool prev_valid_ = false;
   bool cells_valid_ = false;
-  // contacts
-  Contacts pc_, wc_;
-  std::vector<uint32_t> rev_start_, rev_list_, rev_count_, rev_cursor_, rev_block_tot_;
+  // wall contacts
+  Contacts wc_;
   size_t active_pairs_ = 0, active_walls_ = 0;
   PhaseTimes times_;
   struct EnergySample {

@@ -124,15 +124,16 @@ int run_bench(const BenchOptions& opt) {
       const PhaseTimes& p = s.phases;
       const double tot = p.sort + p.detect + p.forces + p.gather_integrate + p.hooks;
       auto pct = [&](double x) { return tot > 0 ? 100.0 * x / tot : 0.0; };
-      // Forces phase (history remap + law) per active contact and step, thread-seconds.
+      // Forces phase (pair slots' range tests + laws, wall contacts) per active contact and step,
+      // thread-seconds.
       const double ns_contact = s.contact_steps > 0 ? 1e9 * p.forces * t / s.contact_steps : 0.0;
       std::printf("%-17s %7d %7llu %9zu %14.4g %9.1f %8.2f %8.2f %10.1f | %6.1f %6.1f %6.1f %6.1f %6.1f %7llu\n",
                   name.c_str(), t, (unsigned long long)opt.steps, s.particles, med, 1e9 / med,
                   speedup, eff, ns_contact, pct(p.sort), pct(p.detect), pct(p.forces),
                   pct(p.gather_integrate), pct(p.hooks), (unsigned long long)p.neighbour_builds);
       JsonObject ph;
-      ph.num("sort_s", p.sort).num("detect_and_history_map_s", p.detect)
-          .num("remap_and_forces_s", p.forces).num("gather_and_integrate_s", p.gather_integrate)
+      ph.num("sort_s", p.sort).num("detect_s", p.detect)
+          .num("forces_s", p.forces).num("gather_and_integrate_s", p.gather_integrate)
           .num("recorders_s", p.hooks).integer("neighbour_list_builds", int64_t(p.neighbour_builds));
       JsonObject row;
       row.str("scene", name).integer("threads", t).integer("steps", int64_t(opt.steps))
@@ -152,8 +153,8 @@ int run_bench(const BenchOptions& opt) {
       return 1;
     }
   }
-  std::printf("phases: sort = cell sort + permutation; detect = history index + pair/wall detection "
-              "+ reverse index; forces = history remap + contact laws; integ = gather + integration; "
+  std::printf("phases: sort = cell sort + permutation; detect = neighbour-list builds + wall "
+              "detection; forces = pair range tests + contact laws (history in place); integ = gather + integration; "
               "ns/contact = forces phase x threads / active contact-steps; nblist = neighbour-list builds "
               "in the run (contact.neighbour_skin_fraction)\n");
   return 0;

@@ -948,7 +948,7 @@ void restore_checkpoint(const Checkpoint& ck, Simulation& sim,
     if (it == ck.recorders.end())
       throw InputError(ck.path + ": lacks the state of recorder '" + r->name() + "'");
   }
-  sim.particles_mut() = ck.particles;  // store order kept: the force sum order follows it
+  sim.particles_mut() = ck.particles;  // store order kept: the next cell sort starts from it
   for (size_t w = 0; w < ck.wall_enabled.size(); ++w) sim.set_wall_enabled(w, ck.wall_enabled[w] != 0);
   sim.import_contacts(false, pairs);
   sim.import_contacts(true, walls);

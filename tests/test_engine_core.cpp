@@ -8,6 +8,7 @@
 #include <random>
 #include <set>
 
+#include "engine/errors.hpp"
 #include "engine/history_map.hpp"
 #include "engine/simulation.hpp"
 #include "io/config.hpp"
@@ -366,6 +367,72 @@ TEST(Determinism, SettlingRunIsBitIdenticalFor1And2ThreadsAndRepeated) {
   EXPECT_EQ(d1, d2);
   EXPECT_EQ(d2, d2b);
   omp_set_num_threads(2);
+}
+
+// Each particle sums its pair forces in ascending partner id, not in store order: reversing
+// the store mid-run (every field, ids kept) changes no bit of the run.
+TEST(Determinism, StoreOrderChangesNoBit) {
+  omp_set_num_threads(2);
+  const auto rc = io::load_config_text(kSettle, "settle.toml");
+  auto straight = make_simulation(rc.scene), flipped = make_simulation(rc.scene);
+  straight->run(20000, {});
+  flipped->run(10000, {});
+  ParticleStore& P = flipped->particles_mut();
+  std::vector<uint32_t> rev(P.size());
+  for (size_t k = 0; k < rev.size(); ++k) rev[k] = uint32_t(rev.size() - 1 - k);
+  P.apply_permutation(rev);
+  ASSERT_NE(P.id[0], straight->particles().id[0]);
+  flipped->run(10000, {});
+  EXPECT_GT(flipped->pair_contact_count(), 200u);
+  EXPECT_EQ(state_digest(*straight), state_digest(*flipped));
+}
+
+// A step stopped by the overlap guard leaves every contact's history as the last completed
+// step left it (the diagnostic checkpoint writes that state), whether the failed step rebuilt
+// the neighbour list (skin 0.2: the driven particle moves 0.3 radius per step) or not (3.0).
+TEST(History, FailedStepLeavesTheLastCompletedContactState) {
+  omp_set_num_threads(2);
+  for (double skin : {0.2, 3.0}) {
+    auto rc = io::load_config_text(kSettle, "settle.toml");
+    rc.scene.neighbour_skin_fraction = skin;
+    auto sim = make_simulation(rc.scene);
+    sim->run(20000, {});
+    ASSERT_GT(sim->pair_contact_count(), 200u);
+    // The first exported pair: i is driven into j at 0.3 of its radius per step; the step
+    // after next finds the overlap beyond stability.max_overlap_fraction = 0.1.
+    const ContactState first = sim->export_contacts(false);
+    ParticleStore& P = sim->particles_mut();
+    size_t i = 0, j = 0;
+    for (size_t k = 0; k < P.size(); ++k) {
+      if (P.id[k] == first.a[0]) i = k;
+      if (P.id[k] == first.b[0]) j = k;
+    }
+    const Vec3 d(P.x[j] - P.x[i], P.y[j] - P.y[i], 0.0);
+    const double speed = 0.3 * P.radius[i] / sim->dt();
+    P.vx[i] = speed * d[0] / d.norm(), P.vy[i] = speed * d[1] / d.norm();
+    sim->run(1, {});
+    const ContactState pairs = sim->export_contacts(false), walls = sim->export_contacts(true);
+    auto by_id = [](const ParticleStore& S) {  // a failed step may have re-sorted the store
+      std::vector<double> x(S.size());
+      for (size_t k = 0; k < S.size(); ++k) x[S.id[k]] = S.x[k];
+      return x;
+    };
+    const std::vector<double> x = by_id(sim->particles());
+    const uint64_t builds = sim->phase_times().neighbour_builds;
+    EXPECT_THROW(sim->run(1, {}), RunError);
+    EXPECT_EQ(sim->phase_times().neighbour_builds, builds + (skin < 1.0 ? 1 : 0)) << "skin " << skin;
+    EXPECT_EQ(by_id(sim->particles()), x) << "a failed step moved particles";
+    for (bool w : {false, true}) {
+      const ContactState& before = w ? walls : pairs;
+      const ContactState after = sim->export_contacts(w);
+      ASSERT_EQ(after.a, before.a) << (w ? "walls" : "pairs") << ", skin " << skin;
+      ASSERT_EQ(after.b, before.b);
+      ASSERT_EQ(after.columns.size(), before.columns.size());
+      for (size_t c = 0; c < before.columns.size(); ++c)
+        EXPECT_EQ(after.columns[c].values, before.columns[c].values)
+            << before.columns[c].name << ", skin " << skin;
+    }
+  }
 }
 
 namespace {
