@@ -101,6 +101,7 @@ class SimulationT final : public Simulation {
   const PhaseTimes& phase_times() const override { return times_; }
 
   void remove_particles(const std::vector<char>& keep) override {
+    if (prev_index_.size() != keep.size()) prev_index_.assign(keep.size(), -1), prev_valid_ = false;
     if (nb_valid_) {  // the list keeps its rows; a removed particle's row is dead
       size_t w = 0;
       for (size_t k = 0; k < keep.size(); ++k) {
@@ -109,8 +110,24 @@ class SimulationT final : public Simulation {
       }
       row_of_.resize(w);
       cur_valid_ = false;
+    } else {  // rows are stale: drop the removed ids' pairs from the slots and the stash
+      std::vector<char> gone;
+      for (size_t k = 0; k < keep.size(); ++k)
+        if (!keep[k]) {
+          if (st_.id[k] >= gone.size()) gone.resize(st_.id[k] + 1, 0);
+          gone[st_.id[k]] = 1;
+        }
+      auto is_gone = [&gone](uint32_t id) { return id < gone.size() && gone[id]; };
+      for (size_t s = 0; s < sl_.live.size(); ++s)
+        if (is_gone(sl_.a[s]) || is_gone(sl_.b[s])) sl_.live[s] = 0;
+      size_t w = 0;
+      for (size_t k = 0; k < stash_a_.size(); ++k)
+        if (!is_gone(stash_a_[k]) && !is_gone(stash_b_[k]))
+          stash_a_[w] = stash_a_[k], stash_b_[w] = stash_b_[k], stash_hist_[w] = stash_hist_[k], ++w;
+      stash_a_.resize(w), stash_b_.resize(w), stash_hist_.resize(w);
     }
     st_.compact(keep);
+    if (st_.size() == 0) nb_valid_ = false;  // no row left to stand in for a dead one
     size_t w = 0;  // keep the link to last step's wall contact list
     for (size_t k = 0; k < keep.size(); ++k)
       if (keep[k]) prev_index_[w++] = prev_index_[k];
@@ -188,7 +205,14 @@ class SimulationT final : public Simulation {
       wc_.key_a = s.a, wc_.key_b = s.b, wc_.hist = std::move(hist);
       prev_valid_ = false;  // the imported list is found by id at the next step
     } else {  // carried into the slots by id key when the list is built at the next step
-      stash_a_ = s.a, stash_b_ = s.b, stash_hist_ = std::move(hist);
+      std::vector<uint32_t> order(n);
+      for (uint32_t k = 0; k < n; ++k) order[k] = k;
+      std::sort(order.begin(), order.end(), [&s](uint32_t u, uint32_t v) {
+        return s.a[u] != s.a[v] ? s.a[u] < s.a[v] : s.b[u] < s.b[v];
+      });
+      stash_a_.resize(n), stash_b_.resize(n), stash_hist_.resize(n);
+      for (size_t k = 0; k < n; ++k)
+        stash_a_[k] = s.a[order[k]], stash_b_[k] = s.b[order[k]], stash_hist_[k] = hist[order[k]];
       stash_valid_ = true, nb_valid_ = false;
     }
   }
@@ -574,9 +598,13 @@ class SimulationT final : public Simulation {
       for (uint32_t u = S.g_start[r] + 1; u < S.g_start[r + 1]; ++u)
         for (uint32_t v = u; v > S.g_start[r] && partner(S.g_list[v - 1]) > partner(S.g_list[v]); --v)
           std::swap(S.g_list[v - 1], S.g_list[v]);
+    // The old slots (and a consumed stash) stay until the step completes: a failed step
+    // restores them (step_once).
+    prev_sl_ = std::move(sl_);
     sl_ = std::move(S);
+    stash_consumed_ = stash_valid_;
     stash_valid_ = false;
-    stash_a_.clear(), stash_b_.clear(), stash_hist_.clear();
+    rebuilt_ = true;
     nb_valid_ = true, cur_valid_ = true;
     ++times_.neighbour_builds;
   }
@@ -968,16 +996,28 @@ class SimulationT final : public Simulation {
     t0 = Clock::now();
     sl_.rotate_buffers();
     wc_.rotate_buffers();
+    rebuilt_ = stash_consumed_ = false;
     try {
       forces_and_motion(t0);
     } catch (const RunError&) {
       // Leave the state of the last completed step (particles untouched: the guards throw
-      // before integrating), with its contact lists, for the diagnostic checkpoint.
+      // before integrating), with its contact lists, for the diagnostic checkpoint. After a
+      // rebuild that is the old slots (or the imported list): the new ones lack the pairs that
+      // moved out of reach; the next step builds again from them.
+      if (rebuilt_) {
+        sl_ = std::move(prev_sl_);
+        nb_valid_ = false;
+        stash_valid_ = stash_consumed_;
+      }
       sl_.rotate_buffers();
       wc_.rotate_buffers();
       prev_valid_ = false;
       cells_valid_ = false;
       throw;
+    }
+    if (rebuilt_) {
+      prev_sl_ = Slots{};
+      if (stash_consumed_) stash_a_.clear(), stash_b_.clear(), stash_hist_.clear();
     }
     // This step's list is next step's "old" list, in today's store order.
     prev_index_.resize(st_.size());
@@ -1033,6 +1073,8 @@ class SimulationT final : public Simulation {
   std::vector<uint32_t> stash_a_, stash_b_;  // an imported pair list, until the next build
   std::vector<History> stash_hist_;
   bool stash_valid_ = false;
+  Slots prev_sl_;              // the slots before this step's rebuild, until it completes
+  bool rebuilt_ = false, stash_consumed_ = false;  // this step rebuilt the list / from the stash
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
   std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row

@@ -388,49 +388,86 @@ TEST(Determinism, StoreOrderChangesNoBit) {
 }
 
 // A step stopped by the overlap guard leaves every contact's history as the last completed
-// step left it (the diagnostic checkpoint writes that state), whether the failed step rebuilt
-// the neighbour list (skin 0.2: the driven particle moves 0.3 radius per step) or not (3.0).
+// step left it (the diagnostic checkpoint writes that state): whether the failed step rebuilt
+// the neighbour list (skins 0 and 0.2: the driven particle moves 0.3 radius per step; then
+// pairs that moved out of reach must still be there) or not (3.0), and whether the list it
+// started from was imported (as after a resume).
 TEST(History, FailedStepLeavesTheLastCompletedContactState) {
   omp_set_num_threads(2);
-  for (double skin : {0.2, 3.0}) {
-    auto rc = io::load_config_text(kSettle, "settle.toml");
-    rc.scene.neighbour_skin_fraction = skin;
+  for (bool imported : {false, true})
+    for (double skin : {0.0, 0.2, 3.0}) {
+      const std::string what = "skin " + std::to_string(skin) + (imported ? ", imported" : "");
+      auto rc = io::load_config_text(kSettle, "settle.toml");
+      rc.scene.neighbour_skin_fraction = skin;
+      auto sim = make_simulation(rc.scene);
+      sim->run(20000, {});
+      ASSERT_GT(sim->pair_contact_count(), 200u);
+      // The first particle with 4 contacts is driven into one of them at 0.3 of its radius
+      // per step; the step after next finds the overlap beyond max_overlap_fraction = 0.1.
+      const ContactState first = sim->export_contacts(false);
+      std::vector<int> degree(rc.scene.particles.size(), 0);
+      for (size_t k = 0; k < first.a.size(); ++k) ++degree[first.a[k]], ++degree[first.b[k]];
+      size_t c = 0;
+      while (c < first.a.size() && degree[first.a[c]] < 4) ++c;
+      ASSERT_LT(c, first.a.size());
+      ParticleStore& P = sim->particles_mut();
+      size_t i = 0, j = 0;
+      for (size_t k = 0; k < P.size(); ++k) {
+        if (P.id[k] == first.a[c]) i = k;
+        if (P.id[k] == first.b[c]) j = k;
+      }
+      const Vec3 d(P.x[j] - P.x[i], P.y[j] - P.y[i], 0.0);
+      const double speed = 0.3 * P.radius[i] / sim->dt();
+      P.vx[i] = speed * d[0] / d.norm(), P.vy[i] = speed * d[1] / d.norm();
+      sim->run(1, {});
+      const ContactState pairs = sim->export_contacts(false), walls = sim->export_contacts(true);
+      if (imported) sim->import_contacts(false, pairs);
+      auto by_id = [](const ParticleStore& S) {  // a failed step may have re-sorted the store
+        std::vector<double> x(S.size());
+        for (size_t k = 0; k < S.size(); ++k) x[S.id[k]] = S.x[k];
+        return x;
+      };
+      const std::vector<double> x = by_id(sim->particles());
+      const uint64_t builds = sim->phase_times().neighbour_builds;
+      EXPECT_THROW(sim->run(1, {}), RunError);
+      EXPECT_EQ(sim->phase_times().neighbour_builds, builds + (skin < 1.0 || imported ? 1 : 0)) << what;
+      EXPECT_EQ(by_id(sim->particles()), x) << "a failed step moved particles, " << what;
+      for (bool w : {false, true}) {
+        const ContactState& before = w ? walls : pairs;
+        const ContactState after = sim->export_contacts(w);
+        ASSERT_EQ(after.a, before.a) << (w ? "walls, " : "pairs, ") << what;
+        ASSERT_EQ(after.b, before.b);
+        ASSERT_EQ(after.columns.size(), before.columns.size());
+        for (size_t k = 0; k < before.columns.size(); ++k)
+          EXPECT_EQ(after.columns[k].values, before.columns[k].values) << before.columns[k].name << ", " << what;
+      }
+    }
+}
+
+// The exported pair list holds no removed particle, whether or not the neighbour list was
+// current at the removal, and is in ascending (a, b) also right after an import in any order.
+TEST(History, ExportHoldsNoRemovedParticleAndIsInKeyOrder) {
+  omp_set_num_threads(2);
+  const auto rc = io::load_config_text(kSettle, "settle.toml");
+  for (int variant : {0, 1, 2}) {  // list current; dropped by particles_mut; imported list
     auto sim = make_simulation(rc.scene);
     sim->run(20000, {});
-    ASSERT_GT(sim->pair_contact_count(), 200u);
-    // The first exported pair: i is driven into j at 0.3 of its radius per step; the step
-    // after next finds the overlap beyond stability.max_overlap_fraction = 0.1.
-    const ContactState first = sim->export_contacts(false);
-    ParticleStore& P = sim->particles_mut();
-    size_t i = 0, j = 0;
-    for (size_t k = 0; k < P.size(); ++k) {
-      if (P.id[k] == first.a[0]) i = k;
-      if (P.id[k] == first.b[0]) j = k;
-    }
-    const Vec3 d(P.x[j] - P.x[i], P.y[j] - P.y[i], 0.0);
-    const double speed = 0.3 * P.radius[i] / sim->dt();
-    P.vx[i] = speed * d[0] / d.norm(), P.vy[i] = speed * d[1] / d.norm();
-    sim->run(1, {});
-    const ContactState pairs = sim->export_contacts(false), walls = sim->export_contacts(true);
-    auto by_id = [](const ParticleStore& S) {  // a failed step may have re-sorted the store
-      std::vector<double> x(S.size());
-      for (size_t k = 0; k < S.size(); ++k) x[S.id[k]] = S.x[k];
-      return x;
-    };
-    const std::vector<double> x = by_id(sim->particles());
-    const uint64_t builds = sim->phase_times().neighbour_builds;
-    EXPECT_THROW(sim->run(1, {}), RunError);
-    EXPECT_EQ(sim->phase_times().neighbour_builds, builds + (skin < 1.0 ? 1 : 0)) << "skin " << skin;
-    EXPECT_EQ(by_id(sim->particles()), x) << "a failed step moved particles";
-    for (bool w : {false, true}) {
-      const ContactState& before = w ? walls : pairs;
-      const ContactState after = sim->export_contacts(w);
-      ASSERT_EQ(after.a, before.a) << (w ? "walls" : "pairs") << ", skin " << skin;
-      ASSERT_EQ(after.b, before.b);
-      ASSERT_EQ(after.columns.size(), before.columns.size());
-      for (size_t c = 0; c < before.columns.size(); ++c)
-        EXPECT_EQ(after.columns[c].values, before.columns[c].values)
-            << before.columns[c].name << ", skin " << skin;
+    ContactState p = sim->export_contacts(false);
+    ASSERT_GT(p.a.size(), 200u);
+    std::reverse(p.a.begin(), p.a.end()), std::reverse(p.b.begin(), p.b.end());
+    for (auto& col : p.columns) std::reverse(col.values.begin(), col.values.end());
+    if (variant == 1) (void)sim->particles_mut();
+    if (variant == 2) sim->import_contacts(false, p);
+    std::vector<char> keep(sim->particles().size(), 1);
+    for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim->particles().id[k] % 5 != 0;
+    sim->remove_particles(keep);
+    const ContactState q = sim->export_contacts(false);
+    EXPECT_GT(q.a.size(), p.a.size() / 3);
+    for (size_t k = 0; k < q.a.size(); ++k) {
+      ASSERT_TRUE(q.a[k] % 5 != 0 && q.b[k] % 5 != 0) << "variant " << variant << ": pair ("
+                                                    << q.a[k] << ", " << q.b[k] << ") of a removed particle";
+      if (k > 0) ASSERT_TRUE(q.a[k - 1] < q.a[k] || (q.a[k - 1] == q.a[k] && q.b[k - 1] < q.b[k]))
+          << "variant " << variant << ": not in key order at " << k;
     }
   }
 }
