@@ -238,12 +238,17 @@ class SimulationT final : public Simulation {
   // Pair slots: the neighbour list's pairs, each once, i = the lower id. A slot's history
   // is double-buffered (last step's in, this step's out), so a failed step leaves the last
   // completed one; it is meaningful only while the pair is in range (live).
+  // What the gather reads of a slot, in one place: quasi-2D f_x, f_y and (n x T)_z.
+  struct SlotForce {
+    double f[Dim];
+    double c[Dim == 2 ? 1 : 3];
+  };
   struct Slots {
     std::vector<uint32_t> ri, rj;            // rows of i and j
     std::vector<uint32_t> a, b;              // ids of i and j (a < b)
     std::vector<History> hist, old_hist;     // this step's / last step's
     std::vector<uint8_t> live, old_live;     // in range this step / last step
-    std::vector<double> f[3], c[3];          // force on i, n x T (torque / radius)
+    std::vector<SlotForce> fc;               // force on i, n x T (torque / radius)
     std::vector<uint32_t> g_start, g_list;   // by row: 2 slot + (row is j), ascending partner id
     void rotate_buffers() { hist.swap(old_hist), live.swap(old_live); }
   };
@@ -574,7 +579,7 @@ class SimulationT final : public Simulation {
     for (const auto& ab : nb_tl_) m += ab.size() / 2;
     S.ri.resize(m), S.rj.resize(m), S.a.resize(m), S.b.resize(m);
     S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
-    for (int d = 0; d < 3; ++d) S.f[d].assign(m, 0.0), S.c[d].assign(m, 0.0);
+    S.fc.assign(m, SlotForce{});
     S.g_start.assign(n + 1, 0);
     size_t k = 0;
     for (const auto& ab : nb_tl_)
@@ -693,8 +698,7 @@ class SimulationT final : public Simulation {
         const bool in = !dead & (d2 < rr * rr);
         S.live[s] = in;
         // The gather adds these +0 for a slot out of range (in quasi-2D it reads f_x, f_y, c_z).
-        for (int e = 0; e < Dim; ++e) S.f[e][s] = 0.0;
-        for (int e = Dim == 2 ? 2 : 0; e < 3; ++e) S.c[e][s] = 0.0;
+        S.fc[s] = SlotForce{};
         sel[cnt] = uint32_t(s), I[cnt] = i, J[cnt] = j, D2[cnt] = d2;
         cnt += in;
       }
@@ -741,11 +745,11 @@ class SimulationT final : public Simulation {
         const physics::ContactForce r = Law::compute(pp_params_[mat[u]], g, h);
         active += r.active;
         if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
-          S.f[0][s] = r.force[0], S.f[1][s] = r.force[1];
-          S.c[2][s] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
+          S.fc[s].f[0] = r.force[0], S.fc[s].f[1] = r.force[1];
+          S.fc[s].c[0] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
         } else {
           const Vec3 cvec = g.n.cross(r.tang);
-          for (int e = 0; e < 3; ++e) S.f[e][s] = r.force[e], S.c[e][s] = cvec[e];
+          for (int e = 0; e < 3; ++e) S.fc[s].f[e] = r.force[e], S.fc[s].c[e] = cvec[e];
         }
       }
     }
@@ -917,8 +921,7 @@ class SimulationT final : public Simulation {
     const auto& W = wc_;
     const uint32_t* __restrict gs = sl_.g_start.data();
     const uint32_t* __restrict gl = sl_.g_list.data();
-    const double* sf[3] = {sl_.f[0].data(), sl_.f[1].data(), sl_.f[2].data()};
-    const double* sc[3] = {sl_.c[0].data(), sl_.c[1].data(), sl_.c[2].data()};
+    const SlotForce* __restrict sfc = sl_.fc.data();
     const double dt = dt_;
     const bool absolute = spec_.damping_kind == DampingKind::Absolute;
     const double beta = spec_.damping;
@@ -944,8 +947,8 @@ class SimulationT final : public Simulation {
         for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
           const uint32_t ent = gl[k], s = ent >> 1;
           const double sg = 1.0 - 2.0 * double(ent & 1);
-          for (int e = f0; e < f1; ++e) F[e] += sg * sf[e][s];
-          for (int e = t0; e < 3; ++e) T[e] += r * sc[e][s];
+          for (int e = f0; e < f1; ++e) F[e] += sg * sfc[s].f[e];
+          for (int e = t0; e < 3; ++e) T[e] += r * sfc[s].c[e - t0];
         }
         for (uint32_t k = W.start[p]; k < W.start[p + 1]; ++k) {
           for (int e = f0; e < f1; ++e) F[e] += W.f[e][k];
