@@ -1,7 +1,8 @@
 #!/bin/bash
 # One benchmark sitting (docs/performance.md): Granaria, a second Granaria column and LAMMPS
-# beside them, interleaved, ROUNDS rounds (default 2). The second column is the cell scan
-# (skin 0) of the same binary, or the binary in COMPARE_BIN (e.g. an earlier commit's build).
+# beside them, interleaved, ROUNDS rounds (default 2). The second column is the same binary
+# with skin 0 (the neighbour list rebuilt every step), or the binary in COMPARE_BIN (e.g. an
+# earlier commit's build).
 # Outputs in /tmp/sit_*: g = build/granaria, g0 = the second column, l = LAMMPS.
 cd "$(dirname "$0")/.."
 set -u

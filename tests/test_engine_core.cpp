@@ -62,8 +62,8 @@ std::set<std::pair<uint32_t, uint32_t>> brute_force_pairs(const SceneSpec& s) {
   return out;
 }
 
-// skin: contact.neighbour_skin_fraction (0: the cell scan; > 0: the neighbour list, whose
-// build reaches 1 or, for the large skin, 2 cells out).
+// skin: contact.neighbour_skin_fraction (0: the list rebuilt whenever a particle moved; > 0:
+// reaching further, rebuilt less often; its build reaches 1 or, for the large skin, 2 cells out).
 void expect_detection_matches_brute_force(int dim, double skin) {
   for (uint64_t seed = 1; seed <= 4; ++seed) {
     SceneSpec s = random_scene(dim, dim == 2 ? 900 : 2500, seed);
@@ -152,8 +152,8 @@ std::string moving_box_digest(int dim, double skin, int threads, uint64_t steps,
 }  // namespace
 
 // The neighbour list changes how pairs are found, not which: every skin (rebuilt every few
-// steps at 0.02, rarely at 1.0) gives the bits of the cell scan, at 1 and 2 threads.
-TEST(Detection, NeighbourListGivesTheCellScanBitsForAnySkin) {
+// steps at 0.02, rarely at 1.0) gives the bits of skin 0 (rebuilt every step), at 1 and 2 threads.
+TEST(Detection, NeighbourListGivesTheSameBitsForAnySkin) {
   for (int dim : {2, 3}) {
     const uint64_t steps = dim == 2 ? 5000 : 1500;
     const std::string ref = moving_box_digest(dim, 0.0, 1, steps);
