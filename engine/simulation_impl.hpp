@@ -283,7 +283,6 @@ class SimulationT final : public Simulation {
       st_.material[k] = s.material;
       st_.group[k] = s.group;
     }
-    n_ids_ = P.size();
     prev_index_.assign(P.size(), -1);
   }
 
@@ -391,15 +390,6 @@ class SimulationT final : public Simulation {
   }
 
   // ---- 2. detection ---------------------------------------------------------------------------
-  // Splits [0, n) into one contiguous block per thread; body(tid, begin, end).
-  template <class Body> static void blocks(long n, Body&& body) {
-#pragma omp parallel
-    {
-      const int nt = omp_get_num_threads(), t = omp_get_thread_num();
-      body(t, n * t / nt, n * (t + 1) / nt);
-    }
-  }
-
   // Concatenates the per-thread lists in thread (= particle) order into C.p / C.q; the
   // per-particle counts in C.start become offsets. Called inside a parallel region.
   static void concat(Contacts& C, long n, int t, int nt, std::vector<size_t>& off) {
@@ -1035,7 +1025,11 @@ class SimulationT final : public Simulation {
   }
 
   void forces_and_motion(Clock::time_point t0) {
-    if (!prev_valid_) wc_.map.build(wc_.old_a, wc_.old_b, n_ids_);
+    if (!prev_valid_) {  // ids bound the map (particles_mut may have added some)
+      uint32_t n_ids = 0;
+      for (uint32_t id : wc_.old_a) n_ids = std::max(n_ids, id + 1);
+      wc_.map.build(wc_.old_a, wc_.old_b, n_ids);
+    }
     detect();
     times_.detect += secs(t0);
 
@@ -1062,7 +1056,6 @@ class SimulationT final : public Simulation {
   ParticleStore st_;
   double dt_ = 0, time_ = 0;
   uint64_t step_ = 0;
-  size_t n_ids_ = 0;
   std::vector<Params> pp_params_, pw_params_;
   std::vector<char> wall_on_;
   // grid
