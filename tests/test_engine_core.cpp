@@ -343,21 +343,30 @@ std::string settle_digest(int threads, uint64_t steps) {
 }
 }  // namespace
 
-// Exporting and re-importing every contact's history mid-run (the checkpoint path, which finds
-// history by id instead of through last step's store order) continues bit for bit.
-TEST(History, ExportImportMidRunContinuesBitForBit) {
+// The settling scene run 20,000 steps straight, and run split_at + the rest with `between`
+// applied to the second simulation at the split: expects the same digest.
+template <class F> void expect_split_run_gives_the_same_bits(uint64_t split_at, F&& between) {
   omp_set_num_threads(2);
   const auto rc = io::load_config_text(kSettle, "settle.toml");
   auto straight = make_simulation(rc.scene), split = make_simulation(rc.scene);
   straight->run(20000, {});
-  split->run(16000, {});
-  ASSERT_GT(split->pair_contact_count(), 50u);
-  const ContactState pairs = split->export_contacts(false), walls = split->export_contacts(true);
-  split->import_contacts(false, pairs);
-  split->import_contacts(true, walls);
-  (void)split->particles_mut();  // as a restore would: the store link is dropped
-  split->run(4000, {});
+  split->run(split_at, {});
+  between(*split, *straight);
+  split->run(20000 - split_at, {});
+  EXPECT_GT(split->pair_contact_count(), 200u);
   EXPECT_EQ(state_digest(*straight), state_digest(*split));
+}
+
+// Exporting and re-importing every contact's history mid-run (the checkpoint path: the pairs
+// go into a freshly built neighbour list by id key) continues bit for bit.
+TEST(History, ExportImportMidRunContinuesBitForBit) {
+  expect_split_run_gives_the_same_bits(16000, [](Simulation& split, const Simulation&) {
+    ASSERT_GT(split.pair_contact_count(), 50u);
+    const ContactState pairs = split.export_contacts(false), walls = split.export_contacts(true);
+    split.import_contacts(false, pairs);
+    split.import_contacts(true, walls);
+    (void)split.particles_mut();  // as a restore would: the store link is dropped
+  });
 }
 
 TEST(Determinism, SettlingRunIsBitIdenticalFor1And2ThreadsAndRepeated) {
@@ -372,19 +381,13 @@ TEST(Determinism, SettlingRunIsBitIdenticalFor1And2ThreadsAndRepeated) {
 // Each particle sums its pair forces in ascending partner id, not in store order: reversing
 // the store mid-run (every field, ids kept) changes no bit of the run.
 TEST(Determinism, StoreOrderChangesNoBit) {
-  omp_set_num_threads(2);
-  const auto rc = io::load_config_text(kSettle, "settle.toml");
-  auto straight = make_simulation(rc.scene), flipped = make_simulation(rc.scene);
-  straight->run(20000, {});
-  flipped->run(10000, {});
-  ParticleStore& P = flipped->particles_mut();
-  std::vector<uint32_t> rev(P.size());
-  for (size_t k = 0; k < rev.size(); ++k) rev[k] = uint32_t(rev.size() - 1 - k);
-  P.apply_permutation(rev);
-  ASSERT_NE(P.id[0], straight->particles().id[0]);
-  flipped->run(10000, {});
-  EXPECT_GT(flipped->pair_contact_count(), 200u);
-  EXPECT_EQ(state_digest(*straight), state_digest(*flipped));
+  expect_split_run_gives_the_same_bits(10000, [](Simulation& split, const Simulation& straight) {
+    ParticleStore& P = split.particles_mut();
+    std::vector<uint32_t> rev(P.size());
+    for (size_t k = 0; k < rev.size(); ++k) rev[k] = uint32_t(rev.size() - 1 - k);
+    P.apply_permutation(rev);
+    ASSERT_NE(P.id[0], straight.particles().id[0]);
+  });
 }
 
 // A step stopped by the overlap guard leaves every contact's history as the last completed
