@@ -131,16 +131,12 @@ int run_bench(const BenchOptions& opt) {
                   name.c_str(), t, (unsigned long long)opt.steps, s.particles, med, 1e9 / med,
                   speedup, eff, ns_contact, pct(p.sort), pct(p.detect), pct(p.forces),
                   pct(p.gather_integrate), pct(p.hooks), (unsigned long long)p.neighbour_builds);
-      JsonObject ph;
-      ph.num("sort_s", p.sort).num("detect_s", p.detect)
-          .num("forces_s", p.forces).num("gather_and_integrate_s", p.gather_integrate)
-          .num("recorders_s", p.hooks).integer("neighbour_list_builds", int64_t(p.neighbour_builds));
       JsonObject row;
       row.str("scene", name).integer("threads", t).integer("steps", int64_t(opt.steps))
           .integer("particles", int64_t(s.particles)).num("particle_steps_per_s", med)
           .num("ns_per_particle_step", 1e9 / med).num("speedup", speedup).num("efficiency", eff)
           .num("ns_per_contact_forces", ns_contact)
-          .raw("phases", ph.dump(6)).str("state_digest", s.digest);
+          .raw("phases", phase_times_json(p, 6)).str("state_digest", s.digest);
       json_rows += (json_rows.empty() ? "" : ",\n") + row.dump(4);
     }
   }

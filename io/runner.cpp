@@ -116,6 +116,14 @@ static std::string write_diagnostic(RunContext& ctx, const Simulation& sim) {
   }
 }
 
+std::string phase_times_json(const PhaseTimes& p, int indent) {
+  JsonObject ph;
+  ph.num("sort_s", p.sort).num("detect_s", p.detect).num("forces_s", p.forces)
+      .num("gather_and_integrate_s", p.gather_integrate).num("recorders_s", p.hooks)
+      .integer("neighbour_list_builds", int64_t(p.neighbour_builds));
+  return ph.dump(indent);
+}
+
 RunOutcome drive(RunContext& ctx) {
   const RunConfig& rc = ctx.rc;
   Simulation& sim = ctx.sim;
@@ -215,6 +223,7 @@ RunOutcome drive(RunContext& ctx) {
       .integer("pair_contacts", int64_t(sim.pair_contact_count()))
       .integer("wall_contacts", int64_t(sim.wall_contact_count()))
       .num("kinetic_energy_J", sim.kinetic_energy());
+  j.raw("phases", phase_times_json(sim.phase_times(), 4));
   j.integer("checkpoints_written", checkpoints.writes())
       .num("checkpoint_write_s", checkpoints.write_seconds());
   for (auto& r : ctx.recorders) r->on_finish(sim, j);

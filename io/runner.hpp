@@ -54,6 +54,9 @@ struct RunContext {
 };
 RunOutcome drive(RunContext& ctx);
 
+// Seconds per step phase as a JSON object (summary.json "phases", bench JSON rows).
+std::string phase_times_json(const PhaseTimes& p, int indent);
+
 std::shared_ptr<spdlog::logger> make_logger(const std::string& file, bool console);
 // Writes text to path via a temporary file and a rename (never a half-written file).
 void write_file_atomic(const std::string& path, const std::string& text);

@@ -52,6 +52,7 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
   EXPECT_EQ(json_string(s1, "exit_reason"), "step_limit");
   EXPECT_NE(s1.find("\"threads\": 1"), std::string::npos);
   EXPECT_NE(s2.find("\"threads\": 2"), std::string::npos);
+  EXPECT_NE(s1.find("\"forces_s\": "), std::string::npos);  // the phase times (docs/cli.md)
   EXPECT_TRUE(fs::exists(d / "t1" / "config.toml"));
   EXPECT_TRUE(fs::exists(d / "t1" / "run.log"));
   fs::remove_all(d);
