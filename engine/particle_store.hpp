@@ -45,6 +45,11 @@ struct ParticleStore {
   // new[k] = old[perm[k]] for every field; only the slots that move are touched when they are
   // fewer than half.
   void apply_permutation(const std::vector<uint32_t>& perm);
+  // The same in two parts, for a caller already inside a parallel region of nt threads: one
+  // thread plans (finds the runs that move), then, after a barrier, every thread t permutes
+  // its share of the fields (no barrier inside).
+  void plan_permutation(const std::vector<uint32_t>& perm, int nt);
+  void permute_fields(const std::vector<uint32_t>& perm, int t, int nt);
   // Keeps the particles with keep[k] != 0, in order.
   void compact(const std::vector<char>& keep);
 
@@ -60,7 +65,8 @@ struct ParticleStore {
     }
   };
   std::vector<Scratch> scratch_;  // one per thread
-  std::vector<std::pair<size_t, size_t>> runs_;  // apply_permutation: [begin, end) that move
+  std::vector<std::pair<size_t, size_t>> runs_;  // plan_permutation: [begin, end) that move
+  size_t moved_ = 0;                             // slots in runs_
 };
 
 }  // namespace granaria

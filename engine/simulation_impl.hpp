@@ -14,6 +14,8 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <atomic>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -323,30 +325,36 @@ class SimulationT final : public Simulation {
     cell_new_.resize(n);
     long bad = n;  // first particle (store index) outside the domain or not finite
     const bool compare = cells_valid_ && cell_.size() == size_t(n);
-    bool changed = false;
-    const Vec3 lo = spec_.lo, hi = spec_.hi;
+    int changed = 0;
+    const double lo[3] = {spec_.lo[0], spec_.lo[1], spec_.lo[2]};
+    const double hi[3] = {spec_.hi[0], spec_.hi[1], spec_.hi[2]};
     const bool track = nb_valid_;  // largest displacement since the neighbour list was built
     double d2max = 0;
-#pragma omp parallel for schedule(static) reduction(min : bad) reduction(|| : changed) \
+#pragma omp parallel for schedule(static) reduction(min : bad) reduction(| : changed) \
     reduction(max : d2max)
     for (long p = 0; p < n; ++p) {
-      const double xs[3] = {st_.x[p], st_.y[p], st_.z[p]};
+      const double x = st_.x[p], y = st_.y[p], z = Dim == 3 ? st_.z[p] : 0.0;
       if (track) {
         const uint32_t a = row_of_[p];
-        const double dx = xs[0] - x0_[a], dy = xs[1] - y0_[a], dz = xs[2] - z0_[a];
-        d2max = std::max(d2max, dx * dx + dy * dy + dz * dz);
+        const double dx = x - x0_[a], dy = y - y0_[a];
+        double d2 = dx * dx + dy * dy;
+        if constexpr (Dim == 3) {
+          const double dz = z - z0_[a];
+          d2 += dz * dz;
+        }
+        d2max = std::max(d2max, d2);
       }
-      bool in = true;
-      for (int d = 0; d < Dim; ++d) in = in && xs[d] >= lo[d] && xs[d] <= hi[d];
+      bool in = (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]);  // false for NaN
+      if constexpr (Dim == 3) in = in & (z >= lo[2]) & (z <= hi[2]);
       if (!in) {
         bad = std::min(bad, p);
         cell_new_[p] = 0;
         continue;
       }
-      long c = cell_coord(xs[0], 0) + ncell_[0] * cell_coord(xs[1], 1);
-      if (Dim == 3) c += ncell_[0] * ncell_[1] * cell_coord(xs[2], 2);
+      long c = cell_coord(x, 0) + ncell_[0] * cell_coord(y, 1);
+      if constexpr (Dim == 3) c += ncell_[0] * ncell_[1] * cell_coord(z, 2);
       cell_new_[p] = static_cast<uint32_t>(c);
-      if (compare && !changed && cell_[p] != cell_new_[p]) changed = true;
+      if (compare) changed |= int(cell_[p] != uint32_t(c));
     }
     changed = changed || !compare;
     max_disp2_ = d2max;
@@ -361,30 +369,65 @@ class SimulationT final : public Simulation {
     }
     if (!changed) return;
     cell_.swap(cell_new_);
+    cell_new_.resize(n);
+    // Stable counting sort (perm[new] = old) in one parallel region: each thread counts its
+    // block's cells; one thread turns the counts into each block's first slot per cell (cell
+    // c: block 0's particles of c, then block 1's, ... -- the serial sort's order); each
+    // thread places its block; the fields and the index arrays are permuted in parallel.
     const size_t nc = cell_start_.size() - 1;
-    std::fill(cell_start_.begin(), cell_start_.end(), 0u);
-    bool sorted = true;
-    for (long p = 0; p < n; ++p) {
-      ++cell_start_[cell_[p] + 1];
-      if (p > 0 && cell_[p] < cell_[p - 1]) sorted = false;
-    }
-    for (size_t c = 0; c < nc; ++c) cell_start_[c + 1] += cell_start_[c];
-    if (!sorted) {  // stable counting sort: perm[new] = old
-      perm_.resize(n);
-      cursor_.assign(cell_start_.begin(), cell_start_.end() - 1);
-      for (long p = 0; p < n; ++p) perm_[cursor_[cell_[p]]++] = static_cast<uint32_t>(p);
-      st_.apply_permutation(perm_);
-      prev_tmp_.resize(n);
-      for (long k = 0; k < n; ++k) prev_tmp_[k] = prev_index_[perm_[k]];
-      prev_index_.swap(prev_tmp_);
-      if (nb_valid_) {
-        row_tmp_.resize(n);
-        for (long k = 0; k < n; ++k) row_tmp_[k] = row_of_[perm_[k]];
-        row_of_.swap(row_tmp_);
-        cur_valid_ = false;
+    const int nt = omp_get_max_threads();
+    cell_hist_.resize(size_t(nt) * nc);
+    unsorted_.assign(size_t(nt), 0);
+    const bool rows = nb_valid_;
+    perm_.resize(n), prev_tmp_.resize(n);
+    if (rows) row_tmp_.resize(n);
+#pragma omp parallel num_threads(nt)
+    {
+      const int t = omp_get_thread_num();
+      const long b = n * t / nt, e = n * (t + 1) / nt;
+      uint32_t* h = cell_hist_.data() + size_t(t) * nc;
+      std::fill(h, h + nc, 0u);
+      bool in_order = true;
+      for (long p = b; p < e; ++p) {
+        ++h[cell_[p]];
+        in_order = in_order && !(p > 0 && cell_[p] < cell_[p - 1]);
       }
-      for (size_t c = 0; c < nc; ++c)
-        for (uint32_t k = cell_start_[c]; k < cell_start_[c + 1]; ++k) cell_[k] = uint32_t(c);
+      unsorted_[size_t(t)] = !in_order;
+#pragma omp barrier
+#pragma omp single
+      {
+        uint32_t run = 0;
+        for (size_t c = 0; c < nc; ++c) {
+          cell_start_[c] = run;
+          for (int u = 0; u < nt; ++u) {
+            uint32_t& k = cell_hist_[size_t(u) * nc + c];
+            const uint32_t cnt = k;
+            k = run, run += cnt;
+          }
+        }
+        cell_start_[nc] = run;
+      }  // implicit barrier
+      bool sorted = true;
+      for (int u = 0; u < nt; ++u) sorted = sorted && !unsorted_[size_t(u)];
+      if (!sorted) {
+        for (long p = b; p < e; ++p) perm_[h[cell_[p]]++] = static_cast<uint32_t>(p);
+#pragma omp barrier
+#pragma omp single
+        st_.plan_permutation(perm_, nt);  // implicit barrier
+        st_.permute_fields(perm_, t, nt);
+#pragma omp for schedule(static)
+        for (long k = 0; k < n; ++k) {
+          const uint32_t o = perm_[k];
+          prev_tmp_[k] = prev_index_[o];
+          if (rows) row_tmp_[k] = row_of_[o];
+          cell_new_[k] = cell_[o];
+        }
+      }
+    }
+    if (!std::all_of(unsorted_.begin(), unsorted_.end(), [](char u) { return u == 0; })) {
+      prev_index_.swap(prev_tmp_);
+      if (rows) row_of_.swap(row_tmp_), cur_valid_ = false;
+      cell_.swap(cell_new_);
     }
     cells_valid_ = true;
   }
@@ -668,6 +711,7 @@ class SimulationT final : public Simulation {
     const double* __restrict Y = st_.y.data();
     const double* __restrict Z = st_.z.data();
     const double* __restrict Rad = st_.radius.data();
+    uint8_t* Touch = row_touch_.data();
 #pragma omp for schedule(guided, 2) nowait
     for (long kb = 0; kb < m; kb += kBlock) {
       const long ke = std::min(m, kb + kBlock);
@@ -734,6 +778,9 @@ class SimulationT final : public Simulation {
         h = S.old_live[s] ? S.old_hist[s] : History{};
         const physics::ContactForce r = Law::compute(pp_params_[mat[u]], g, h);
         active += r.active;
+        // Rows with a pair in range (threads may store the same 1 at once).
+        std::atomic_ref<uint8_t>(Touch[S.ri[s]]).store(1, std::memory_order_relaxed);
+        std::atomic_ref<uint8_t>(Touch[S.rj[s]]).store(1, std::memory_order_relaxed);
         if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
           S.fc[s].f[0] = r.force[0], S.fc[s].f[1] = r.force[1];
           S.fc[s].c[0] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
@@ -912,6 +959,7 @@ class SimulationT final : public Simulation {
     const uint32_t* __restrict gs = sl_.g_start.data();
     const uint32_t* __restrict gl = sl_.g_list.data();
     const SlotForce* __restrict sfc = sl_.fc.data();
+    const uint8_t* __restrict touch = row_touch_.data();
     const double dt = dt_;
     const bool absolute = spec_.damping_kind == DampingKind::Absolute;
     const double beta = spec_.damping;
@@ -932,14 +980,19 @@ class SimulationT final : public Simulation {
         constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
         // Pairs in ascending partner id, branch-free: a slot out of range holds f = c = +0,
         // and adding +-0 changes no sum here (F and T start from m g + 0 and 0, never -0, and a
-        // sum is -0 only if both terms are); F + (-1) f = F - f exactly.
+        // sum is -0 only if both terms are), so a row without a pair in range skips them all
+        // (half the particles early in the discharge, 98% late). j's side adds -f, negated by
+        // its sign bit (exact).
         const uint32_t row = row_of_[p];
-        for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
-          const uint32_t ent = gl[k], s = ent >> 1;
-          const double sg = 1.0 - 2.0 * double(ent & 1);
-          for (int e = f0; e < f1; ++e) F[e] += sg * sfc[s].f[e];
-          for (int e = t0; e < 3; ++e) T[e] += r * sfc[s].c[e - t0];
-        }
+        if (touch[row])
+          for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
+            const uint32_t ent = gl[k];
+            const SlotForce& sf = sfc[ent >> 1];
+            const uint64_t neg = uint64_t(ent & 1) << 63;
+            for (int e = f0; e < f1; ++e)
+              F[e] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[e]) ^ neg);
+            for (int e = t0; e < 3; ++e) T[e] += r * sf.c[e - t0];
+          }
         for (uint32_t k = W.start[p]; k < W.start[p + 1]; ++k) {
           for (int e = f0; e < f1; ++e) F[e] += W.f[e][k];
           for (int e = t0; e < 3; ++e) T[e] += r * W.c[e][k];
@@ -1037,6 +1090,7 @@ class SimulationT final : public Simulation {
     resize_slots(wc_, wc_.p.size());
     size_t ap = 0, aw = 0;
     size_t over_p = 0, over_w = 0;
+    row_touch_.assign(x0_.size(), 0);  // one per row
 #pragma omp parallel reduction(+ : ap, aw, over_p, over_w)
     {
       pair_forces(ap, over_p);
@@ -1073,11 +1127,14 @@ class SimulationT final : public Simulation {
   bool rebuilt_ = false, stash_consumed_ = false;  // this step rebuilt the list / from the stash
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
+  std::vector<uint8_t> row_touch_;       // by row: 1 if a pair is in range this step
   std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row
   std::vector<uint32_t> cur_;            // by row: store index now (kDead if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
   bool nb_valid_ = false, cur_valid_ = false;
-  std::vector<uint32_t> cell_, cell_new_, cell_start_, perm_, cursor_;
+  std::vector<uint32_t> cell_, cell_new_, cell_start_, perm_;
+  std::vector<uint32_t> cell_hist_;      // sort: per thread block, per cell (counts, then slots)
+  std::vector<char> unsorted_;           // sort: per thread block, out of cell order
   std::vector<uint32_t> cell_walls_start_, cell_walls_;  // per cell: walls within reach
   std::vector<size_t> off_w_;
   // prev_index_[p]: the store index particle p had when last step's wall contacts were listed
