@@ -55,6 +55,9 @@ struct SceneSpec {
   // r_i + r_j + range + skin are listed and re-tested each step until some particle has moved
   // 0.45 skin; 0 rebuilds the list whenever a particle has moved. Same bits either way.
   double neighbour_skin_fraction = 0.2;
+  // Threads per step: at most one per this many particles (a small store runs faster on one
+  // thread than it synchronises on two); 0 = always every thread. Same bits either way.
+  size_t min_particles_per_thread = 0;
   double overlap_tolerance = 1e-3;     // initial overlap allowed, fraction of the smaller radius
   // Blow-up guard: an overlap above this fraction of the smaller radius stops the run.
   double max_overlap_fraction = 0.1;

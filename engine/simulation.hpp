@@ -28,6 +28,7 @@ struct ContactState {
 struct PhaseTimes {
   double sort = 0, detect = 0, forces = 0, gather_integrate = 0, hooks = 0;
   uint64_t neighbour_builds = 0;  // neighbour-list (re)builds (counted in detect)
+  uint64_t fewer_thread_steps = 0;  // steps run on fewer threads (min_particles_per_thread)
 };
 
 class Simulation {

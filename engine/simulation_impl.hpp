@@ -69,7 +69,17 @@ class SimulationT final : public Simulation {
 
   // ---- Simulation interface -------------------------------------------------------------
   void run(uint64_t n, const std::function<bool(const Simulation&)>& hook) override {
+    const int threads = omp_get_max_threads();
+    struct Restore {
+      int t;
+      ~Restore() { omp_set_num_threads(t); }
+    } restore{threads};
+    int cur = threads;
     for (uint64_t s = 0; s < n; ++s) {
+      const size_t per = spec_.min_particles_per_thread;
+      const int want = per == 0 ? threads : int(std::clamp<size_t>(st_.size() / per, 1, size_t(threads)));
+      if (want != cur) omp_set_num_threads(want), cur = want;
+      times_.fewer_thread_steps += want < threads;
       step_once();
       if (hook) {
         const auto t0 = Clock::now();

@@ -56,7 +56,9 @@ double median(std::vector<double> v) {
 
 Sample run_once(const RunConfig& rc, int threads, uint64_t steps, const std::string& tmp) {
   omp_set_num_threads(threads);
-  auto sim = make_simulation(rc.scene);
+  SceneSpec scene = rc.scene;
+  scene.min_particles_per_thread = 0;  // the bench measures the thread counts it is given
+  auto sim = make_simulation(scene);
   auto recorders = make_recorders(rc, tmp);
   for (auto& r : recorders) r->on_start(*sim);
   Sample s;

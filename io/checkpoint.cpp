@@ -481,6 +481,7 @@ void flatten(const toml::node& n, const std::string& key, std::map<std::string, 
 bool physics_neutral(const std::string& k) {
   // contact.neighbour_skin_fraction changes how pairs are found, not which (same bits).
   static const std::set<std::string> keys = {"run.steps", "run.threads", "run.progress_interval_s",
+                                             "run.min_particles_per_thread",
                                              "run.output_dir", "run.name", "checkpoint",
                                              "contact.neighbour_skin_fraction"};
   return keys.count(k) || k.rfind("checkpoint.", 0) == 0;
@@ -875,7 +876,7 @@ std::vector<std::string> check_checkpoint_fits(const Checkpoint& ck, const RunCo
     if (!phys.empty())
       fail("config hash mismatch: the run's config.toml differs from the checkpoint's config in "
            "keys that change the physics: " + join(phys, ", ") +
-           " (only run.steps, run.threads, run.progress_interval_s, run.output_dir, run.name, "
+           " (only run.steps, run.threads, run.min_particles_per_thread, run.progress_interval_s, run.output_dir, run.name, "
            "contact.neighbour_skin_fraction and checkpoint.* may change between a run and its resume)");
     neutral = all;
   }

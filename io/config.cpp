@@ -184,6 +184,9 @@ RunConfig build(toml::table& root, const std::string& origin, const std::string&
   rc.steps = uint64_t(steps);
   rc.threads = int(run.integer("threads", 0));
   if (rc.threads < 0) run.fail("threads", "must be >= 0 (0 = all cores)");
+  const int64_t per = run.integer("min_particles_per_thread", 450);
+  if (per < 0) run.fail("min_particles_per_thread", "must be >= 0 (0 = always every thread)");
+  s.min_particles_per_thread = size_t(per);
   rc.progress_interval_s = run.num("progress_interval_s", 5.0);
   if (!(rc.progress_interval_s > 0)) run.fail("progress_interval_s", "must be > 0 (s)");
   rc.output_dir = run.str("output_dir", "runs/" + rc.name);

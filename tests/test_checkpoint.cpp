@@ -40,7 +40,10 @@ namespace {
 std::string scene(const std::string& normal, const std::string& tangential, double gamma,
                   uint64_t steps, const std::string& extra = "") {
   std::ostringstream o;
+  // min_particles_per_thread = 0: the 250 spheres run on the threads asked for (the thread
+  // identities below would otherwise compare one thread with itself).
   o << "[run]\ndimension = 2\nsteps = " << steps << "\nprogress_interval_s = 100.0\n"
+    << "min_particles_per_thread = 0\n"
     << "[time]\ndt_fraction = 0.3\n[physics]\ngravity = [0.0, -1000.0]\n"
     << "[domain]\nlo = [-0.0065, -0.001]\nhi = [0.0065, 0.02]\n"
     << "[contact]\nnormal = \"" << normal << "\"\ntangential = \"" << tangential << "\"\n"

@@ -44,11 +44,18 @@ const std::string quick = std::string(GRANARIA_SOURCE_DIR) + "/configs/quick.tom
 
 TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
   const fs::path d = tmpdir("threads");
-  ASSERT_EQ(sh(bin + " run " + quick + " --steps 4000 --threads 1 --out " + (d / "t1").string()), 0);
-  ASSERT_EQ(sh(bin + " run " + quick + " --steps 4000 --threads 2 --out " + (d / "t2").string()), 0);
+  // The 400 spheres would run on one thread by default (run.min_particles_per_thread = 450).
+  const std::string all = " --set run.min_particles_per_thread=0";
+  ASSERT_EQ(sh(bin + " run " + quick + all + " --steps 4000 --threads 1 --out " + (d / "t1").string()), 0);
+  ASSERT_EQ(sh(bin + " run " + quick + all + " --steps 4000 --threads 2 --out " + (d / "t2").string()), 0);
+  ASSERT_EQ(sh(bin + " run " + quick + " --steps 4000 --threads 2 --out " + (d / "t3").string()), 0);
   const std::string s1 = read(d / "t1" / "summary.json"), s2 = read(d / "t2" / "summary.json");
+  const std::string s3 = read(d / "t3" / "summary.json");
   EXPECT_EQ(json_string(s1, "state_digest").size(), 64u);
   EXPECT_EQ(json_string(s1, "state_digest"), json_string(s2, "state_digest"));
+  EXPECT_EQ(json_string(s3, "state_digest"), json_string(s2, "state_digest"));
+  EXPECT_NE(s2.find("\"fewer_thread_steps\": 0"), std::string::npos) << s2;
+  EXPECT_NE(s3.find("\"fewer_thread_steps\": 4000"), std::string::npos) << s3;
   EXPECT_EQ(json_string(s1, "exit_reason"), "step_limit");
   EXPECT_NE(s1.find("\"threads\": 1"), std::string::npos);
   EXPECT_NE(s2.find("\"threads\": 2"), std::string::npos);
