@@ -79,8 +79,8 @@ class SimulationT final : public Simulation {
       const size_t per = spec_.min_particles_per_thread;
       const int want = per == 0 ? threads : int(std::clamp<size_t>(st_.size() / per, 1, size_t(threads)));
       if (want != cur) omp_set_num_threads(want), cur = want;
-      times_.fewer_thread_steps += want < threads;
       step_once();
+      times_.fewer_thread_steps += want < threads;
       if (hook) {
         const auto t0 = Clock::now();
         const bool go_on = hook(*this);
@@ -385,15 +385,15 @@ class SimulationT final : public Simulation {
     // c: block 0's particles of c, then block 1's, ... -- the serial sort's order); each
     // thread places its block; the fields and the index arrays are permuted in parallel.
     const size_t nc = cell_start_.size() - 1;
-    const int nt = omp_get_max_threads();
-    cell_hist_.resize(size_t(nt) * nc);
-    unsorted_.assign(size_t(nt), 0);
+    const int nmax = omp_get_max_threads();
+    cell_hist_.resize(size_t(nmax) * nc);
+    unsorted_.assign(size_t(nmax), 0);
     const bool rows = nb_valid_;
     perm_.resize(n), prev_tmp_.resize(n);
     if (rows) row_tmp_.resize(n);
-#pragma omp parallel num_threads(nt)
+#pragma omp parallel num_threads(nmax)
     {
-      const int t = omp_get_thread_num();
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();  // the team may be smaller
       const long b = n * t / nt, e = n * (t + 1) / nt;
       uint32_t* h = cell_hist_.data() + size_t(t) * nc;
       std::fill(h, h + nc, 0u);
@@ -521,7 +521,7 @@ class SimulationT final : public Simulation {
     const double range = range_;
 #pragma omp parallel num_threads(nt)
     {
-      const int t = omp_get_thread_num();
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();  // the team may be smaller
       const long b = n * t / nt, e = n * (t + 1) / nt;
       if (set_cur) {  // by row: this step's store index (removed rows stay kDead)
 #pragma omp for schedule(static)
@@ -572,10 +572,12 @@ class SimulationT final : public Simulation {
     // A superset of the step's test (r_i + r_j) + range, whatever the rounding, for skin 0.
     const double range_skin = (range_ + skin_) * (1.0 + 1e-12) + 1e-12 * rmax_;
     nb_tl_.resize(nt);
+    int team = 1;
 #pragma omp parallel num_threads(nt)
     {
-      const int t = omp_get_thread_num();
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();  // the team may be smaller
       const long b = n * t / nt, e = n * (t + 1) / nt;
+      if (t == 0) team = nt;
       std::vector<uint32_t> ab;  // pairs (row, row) as consecutive entries, on this thread's stack
       ab.swap(nb_tl_[t]);
       ab.clear();
@@ -608,6 +610,7 @@ class SimulationT final : public Simulation {
       }
       ab.swap(nb_tl_[t]);
     }
+    nb_tl_.resize(size_t(team));  // a smaller team left the others' lists stale
     // The source of the history: an imported list, else last step's slots.
     const bool from_stash = stash_valid_;
     const std::vector<uint32_t>& src_a = from_stash ? stash_a_ : sl_.a;
@@ -618,34 +621,51 @@ class SimulationT final : public Simulation {
     HistoryMap src;
     src.build(src_a, src_b, n_ids);
     Slots S;
-    size_t m = 0;
-    for (const auto& ab : nb_tl_) m += ab.size() / 2;
+    const long nl = long(nb_tl_.size());
+    std::vector<size_t> off(size_t(nl) + 1, 0);  // each thread list's first slot
+    for (long t = 0; t < nl; ++t) off[t + 1] = off[t] + nb_tl_[t].size() / 2;
+    const size_t m = off[nl];
     S.ri.resize(m), S.rj.resize(m), S.a.resize(m), S.b.resize(m);
     S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
     S.fc.assign(m, SlotForce{});
     S.g_start.assign(n + 1, 0);
-    size_t k = 0;
-    for (const auto& ab : nb_tl_)
-      for (size_t u = 0; u < ab.size(); u += 2, ++k) {
-        const uint32_t p = ab[u], q = ab[u + 1];
-        const bool flip = st_.id[q] < st_.id[p];
-        S.ri[k] = flip ? q : p, S.rj[k] = flip ? p : q;
-        S.a[k] = st_.id[S.ri[k]], S.b[k] = st_.id[S.rj[k]];
-        const int64_t old = src.find(S.a[k], S.b[k]);
-        if (old >= 0 && (from_stash || sl_.old_live[old]))
-          S.old_hist[k] = src_h[old], S.old_live[k] = 1;
-        ++S.g_start[p + 1], ++S.g_start[q + 1];
+    std::vector<uint32_t> fill;
+    auto bump = [](uint32_t& c) { return std::atomic_ref<uint32_t>(c).fetch_add(1, std::memory_order_relaxed); };
+    // In parallel: the slots (history by key), the rows' counts, then each row's entries in
+    // any order, sorted by partner id -- unique in a row, so the order is too.
+#pragma omp parallel
+    {
+#pragma omp for schedule(static)
+      for (long t = 0; t < nl; ++t) {
+        const std::vector<uint32_t>& ab = nb_tl_[t];
+        size_t k = off[t];
+        for (size_t u = 0; u < ab.size(); u += 2, ++k) {
+          const uint32_t p = ab[u], q = ab[u + 1];
+          const bool flip = st_.id[q] < st_.id[p];
+          S.ri[k] = flip ? q : p, S.rj[k] = flip ? p : q;
+          S.a[k] = st_.id[S.ri[k]], S.b[k] = st_.id[S.rj[k]];
+          const int64_t old = src.find(S.a[k], S.b[k]);
+          if (old >= 0 && (from_stash || sl_.old_live[old]))
+            S.old_hist[k] = src_h[old], S.old_live[k] = 1;
+          bump(S.g_start[p + 1]), bump(S.g_start[q + 1]);
+        }
       }
-    for (long r = 0; r < n; ++r) S.g_start[r + 1] += S.g_start[r];
-    S.g_list.resize(S.g_start[n]);
-    std::vector<uint32_t> fill(S.g_start.begin(), S.g_start.end() - 1);
-    for (uint32_t s = 0; s < m; ++s)
-      S.g_list[fill[S.ri[s]]++] = 2 * s, S.g_list[fill[S.rj[s]]++] = 2 * s + 1;
-    auto partner = [&S](uint32_t e) { return (e & 1) ? S.a[e >> 1] : S.b[e >> 1]; };
-    for (long r = 0; r < n; ++r)  // insertion sort: a few entries per row
-      for (uint32_t u = S.g_start[r] + 1; u < S.g_start[r + 1]; ++u)
-        for (uint32_t v = u; v > S.g_start[r] && partner(S.g_list[v - 1]) > partner(S.g_list[v]); --v)
-          std::swap(S.g_list[v - 1], S.g_list[v]);
+#pragma omp single
+      {
+        for (long r = 0; r < n; ++r) S.g_start[r + 1] += S.g_start[r];
+        S.g_list.resize(S.g_start[n]);
+        fill.assign(S.g_start.begin(), S.g_start.end() - 1);
+      }
+#pragma omp for schedule(static)
+      for (size_t s = 0; s < m; ++s)
+        S.g_list[bump(fill[S.ri[s]])] = uint32_t(2 * s), S.g_list[bump(fill[S.rj[s]])] = uint32_t(2 * s + 1);
+      auto partner = [&S](uint32_t e) { return (e & 1) ? S.a[e >> 1] : S.b[e >> 1]; };
+#pragma omp for schedule(static)
+      for (long r = 0; r < n; ++r)  // insertion sort: a few entries per row
+        for (uint32_t u = S.g_start[r] + 1; u < S.g_start[r + 1]; ++u)
+          for (uint32_t v = u; v > S.g_start[r] && partner(S.g_list[v - 1]) > partner(S.g_list[v]); --v)
+            std::swap(S.g_list[v - 1], S.g_list[v]);
+    }
     // The old slots (and a consumed stash) stay until the step completes: a failed step
     // restores them (step_once).
     prev_sl_ = std::move(sl_);
@@ -1100,7 +1120,7 @@ class SimulationT final : public Simulation {
     resize_slots(wc_, wc_.p.size());
     size_t ap = 0, aw = 0;
     size_t over_p = 0, over_w = 0;
-    row_touch_.assign(x0_.size(), 0);  // one per row
+    row_touch_.assign(sl_.g_start.size() - 1, 0);  // per row (detect built the list)
 #pragma omp parallel reduction(+ : ap, aw, over_p, over_w)
     {
       pair_forces(ap, over_p);

@@ -170,6 +170,31 @@ TEST(Detection, NeighbourListGivesTheSameBitsForAnySkin) {
   }
 }
 
+// run.min_particles_per_thread: the step's thread count drops from 2 to 1 when removal takes
+// the 900 spheres below 2 x 400 half way; the bits stay those of one thread throughout.
+TEST(Determinism, ThreadCountChangingMidRunChangesNoBit) {
+  auto digest = [](int threads, size_t per, uint64_t* fewer) {
+    omp_set_num_threads(threads);
+    SceneSpec s = moving_box(2);
+    s.min_particles_per_thread = per;
+    auto sim = make_simulation(s);
+    sim->run(1500, {});
+    std::vector<char> keep(sim->particles().size(), 1);
+    for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim->particles().id[k] % 7 != 0;
+    sim->remove_particles(keep);
+    sim->run(1500, {});
+    if (fewer) *fewer = sim->phase_times().fewer_thread_steps;
+    const int after = omp_get_max_threads();
+    omp_set_num_threads(2);
+    EXPECT_EQ(after, threads) << "run() must restore the thread count";
+    return state_digest(*sim);
+  };
+  const std::string ref = digest(1, 0, nullptr);
+  uint64_t fewer = 0;
+  EXPECT_EQ(digest(2, 400, &fewer), ref);
+  EXPECT_EQ(fewer, 1500u);  // 900 / 400 = 2 threads, then 771 / 400 = 1
+}
+
 TEST(ParticleStore, EveryFieldIsPermuted) {
   ParticleStore st;
   const size_t n = 7;
