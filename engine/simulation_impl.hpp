@@ -741,7 +741,12 @@ class SimulationT final : public Simulation {
     const double* __restrict Y = st_.y.data();
     const double* __restrict Z = st_.z.data();
     const double* __restrict Rad = st_.radius.data();
-    uint8_t* Touch = row_touch_.data();
+    // Rows with a pair in range, one array per thread: a shared one had both threads storing
+    // into the same lines for every contact (adhe bench at 2 threads: -20%).
+    std::vector<uint8_t>& mine = row_touch_[size_t(omp_get_thread_num())];
+    mine.assign(S.g_start.size() - 1, 0);
+    if (omp_get_thread_num() == 0) touch_team_ = omp_get_num_threads();
+    uint8_t* __restrict Touch = mine.data();
 #pragma omp for schedule(guided, 2) nowait
     for (long kb = 0; kb < m; kb += kBlock) {
       const long ke = std::min(m, kb + kBlock);
@@ -808,9 +813,7 @@ class SimulationT final : public Simulation {
         h = S.old_live[s] ? S.old_hist[s] : History{};
         const physics::ContactForce r = Law::compute(pp_params_[mat[u]], g, h);
         active += r.active;
-        // Rows with a pair in range (threads may store the same 1 at once).
-        std::atomic_ref<uint8_t>(Touch[S.ri[s]]).store(1, std::memory_order_relaxed);
-        std::atomic_ref<uint8_t>(Touch[S.rj[s]]).store(1, std::memory_order_relaxed);
+        Touch[S.ri[s]] = 1, Touch[S.rj[s]] = 1;
         if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
           S.fc[s].f[0] = r.force[0], S.fc[s].f[1] = r.force[1];
           S.fc[s].c[0] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
@@ -989,7 +992,8 @@ class SimulationT final : public Simulation {
     const uint32_t* __restrict gs = sl_.g_start.data();
     const uint32_t* __restrict gl = sl_.g_list.data();
     const SlotForce* __restrict sfc = sl_.fc.data();
-    const uint8_t* __restrict touch = row_touch_.data();
+    const uint8_t* touch[2] = {row_touch_[0].data(), row_touch_[touch_team_ > 1 ? 1 : 0].data()};
+    const int tn = touch_team_;
     const double dt = dt_;
     const bool absolute = spec_.damping_kind == DampingKind::Absolute;
     const double beta = spec_.damping;
@@ -1014,7 +1018,9 @@ class SimulationT final : public Simulation {
         // (half the particles early in the discharge, 98% late). j's side adds -f, negated by
         // its sign bit (exact).
         const uint32_t row = row_of_[p];
-        if (touch[row])
+        bool any = touch[0][row] | touch[1][row];
+        for (int u = 2; u < tn; ++u) any |= row_touch_[size_t(u)][row] != 0;
+        if (any)
           for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
             const uint32_t ent = gl[k];
             const SlotForce& sf = sfc[ent >> 1];
@@ -1120,7 +1126,7 @@ class SimulationT final : public Simulation {
     resize_slots(wc_, wc_.p.size());
     size_t ap = 0, aw = 0;
     size_t over_p = 0, over_w = 0;
-    row_touch_.assign(sl_.g_start.size() - 1, 0);  // per row (detect built the list)
+    row_touch_.resize(size_t(omp_get_max_threads()));
 #pragma omp parallel reduction(+ : ap, aw, over_p, over_w)
     {
       pair_forces(ap, over_p);
@@ -1157,7 +1163,8 @@ class SimulationT final : public Simulation {
   bool rebuilt_ = false, stash_consumed_ = false;  // this step rebuilt the list / from the stash
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
-  std::vector<uint8_t> row_touch_;       // by row: 1 if a pair is in range this step
+  std::vector<std::vector<uint8_t>> row_touch_;  // per thread, by row: a pair in range this step
+  int touch_team_ = 1;                   // threads that filled row_touch_ this step
   std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row
   std::vector<uint32_t> cur_;            // by row: store index now (kDead if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
