@@ -386,23 +386,27 @@ class SimulationT final : public Simulation {
     // thread places its block; the fields and the index arrays are permuted in parallel.
     const size_t nc = cell_start_.size() - 1;
     const int nmax = omp_get_max_threads();
-    cell_hist_.resize(size_t(nmax) * nc);
+    // One count per cell and block: per thread only while the cells are few against the
+    // particles (a sparse 3D domain keeps one block, the serial sort's memory).
+    const bool blocked = size_t(nmax) * nc <= 4 * size_t(n);
+    cell_hist_.resize((blocked ? size_t(nmax) : 1) * nc);
     unsorted_.assign(size_t(nmax), 0);
     const bool rows = nb_valid_;
     perm_.resize(n), prev_tmp_.resize(n);
     if (rows) row_tmp_.resize(n);
 #pragma omp parallel num_threads(nmax)
     {
-      const int t = omp_get_thread_num(), nt = omp_get_num_threads();  // the team may be smaller
-      const long b = n * t / nt, e = n * (t + 1) / nt;
-      uint32_t* h = cell_hist_.data() + size_t(t) * nc;
-      std::fill(h, h + nc, 0u);
+      const int t = omp_get_thread_num();
+      const int nt = blocked ? omp_get_num_threads() : 1;  // blocks (the team may be smaller)
+      const long b = t < nt ? n * t / nt : n, e = t < nt ? n * (t + 1) / nt : n;
+      uint32_t* h = cell_hist_.data() + size_t(t < nt ? t : 0) * nc;
+      if (t < nt) std::fill(h, h + nc, 0u);
       bool in_order = true;
       for (long p = b; p < e; ++p) {
         ++h[cell_[p]];
         in_order = in_order && !(p > 0 && cell_[p] < cell_[p - 1]);
       }
-      unsorted_[size_t(t)] = !in_order;
+      if (t < nt) unsorted_[size_t(t)] = !in_order;
 #pragma omp barrier
 #pragma omp single
       {
@@ -423,8 +427,8 @@ class SimulationT final : public Simulation {
         for (long p = b; p < e; ++p) perm_[h[cell_[p]]++] = static_cast<uint32_t>(p);
 #pragma omp barrier
 #pragma omp single
-        st_.plan_permutation(perm_, nt);  // implicit barrier
-        st_.permute_fields(perm_, t, nt);
+        st_.plan_permutation(perm_, omp_get_num_threads());  // implicit barrier
+        st_.permute_fields(perm_, t, omp_get_num_threads());
 #pragma omp for schedule(static)
         for (long k = 0; k < n; ++k) {
           const uint32_t o = perm_[k];

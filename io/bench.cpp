@@ -56,9 +56,7 @@ double median(std::vector<double> v) {
 
 Sample run_once(const RunConfig& rc, int threads, uint64_t steps, const std::string& tmp) {
   omp_set_num_threads(threads);
-  SceneSpec scene = rc.scene;
-  scene.min_particles_per_thread = 0;  // the bench measures the thread counts it is given
-  auto sim = make_simulation(scene);
+  auto sim = make_simulation(rc.scene);
   auto recorders = make_recorders(rc, tmp);
   for (auto& r : recorders) r->on_start(*sim);
   Sample s;
@@ -105,7 +103,8 @@ int run_bench(const BenchOptions& opt) {
     const SceneDef& def = scenes().at(name);
     std::vector<std::string> ov = def.overrides;
     ov.insert(ov.end(), opt.sets.begin(), opt.sets.end());
-    const RunConfig rc = load_config(dir / def.file, ov);
+    RunConfig rc = load_config(dir / def.file, ov);
+    rc.scene.min_particles_per_thread = 0;  // the bench measures the thread counts it is given
     double base = 0;
     for (int t : opt.threads) {
       std::vector<Sample> samples;

@@ -92,13 +92,13 @@ TEST(Detection, CellPairsEqualBruteForce3D) {
 
 namespace {
 // A box of moving, colliding spheres (no initial overlap) under gravity, walls on every side.
-SceneSpec moving_box(int dim) {
+SceneSpec moving_box(int dim, double spacing = 1.05) {
   SceneSpec s;
   s.dim = dim;
   s.materials = {hard()};
   s.tangential_law = "mindlin_deresiewicz";
   const int m = dim == 2 ? 30 : 8;  // spheres per side
-  const double h = 1.05 * kDiam[0], L = m * h;
+  const double h = spacing * kDiam[0], L = m * h;
   s.lo = Vec3::Zero();
   s.hi = Vec3(L, L, dim == 3 ? L : 1.0);
   std::mt19937_64 rng(5);
@@ -193,6 +193,21 @@ TEST(Determinism, ThreadCountChangingMidRunChangesNoBit) {
   uint64_t fewer = 0;
   EXPECT_EQ(digest(2, 400, &fewer), ref);
   EXPECT_EQ(fewer, 1500u);  // 900 / 400 = 2 threads, then 771 / 400 = 1
+}
+
+// A sparse 3D gas (spheres 3 diameters apart: far more cells than particles) sorts with one
+// counting block instead of one per thread; the bits are those of one thread either way.
+TEST(Determinism, SparseGasSortGivesTheSameBitsFor1And2Threads) {
+  auto digest = [](int threads) {
+    omp_set_num_threads(threads);
+    auto sim = make_simulation(moving_box(3, 3.0));
+    double contact_steps = 0;
+    sim->run(3000, [&](const Simulation& m) { return contact_steps += m.pair_contact_count(), true; });
+    EXPECT_GT(contact_steps, 0.0);  // some collide
+    omp_set_num_threads(2);
+    return state_digest(*sim);
+  };
+  EXPECT_EQ(digest(2), digest(1));
 }
 
 TEST(ParticleStore, EveryFieldIsPermuted) {
