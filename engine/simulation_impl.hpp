@@ -745,8 +745,8 @@ class SimulationT final : public Simulation {
     const double* __restrict Y = st_.y.data();
     const double* __restrict Z = st_.z.data();
     const double* __restrict Rad = st_.radius.data();
-    // Rows with a pair in range, one array per thread: a shared one had both threads storing
-    // into the same lines for every contact (adhe bench at 2 threads: -20%).
+    // Rows with a pair in range, one array per thread (a shared one would have both threads
+    // storing into the same cache lines for every contact); the gather ORs them.
     std::vector<uint8_t>& mine = row_touch_[size_t(omp_get_thread_num())];
     mine.assign(S.g_start.size() - 1, 0);
     if (omp_get_thread_num() == 0) touch_team_ = omp_get_num_threads();

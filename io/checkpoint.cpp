@@ -876,8 +876,9 @@ std::vector<std::string> check_checkpoint_fits(const Checkpoint& ck, const RunCo
     if (!phys.empty())
       fail("config hash mismatch: the run's config.toml differs from the checkpoint's config in "
            "keys that change the physics: " + join(phys, ", ") +
-           " (only run.steps, run.threads, run.min_particles_per_thread, run.progress_interval_s, run.output_dir, run.name, "
-           "contact.neighbour_skin_fraction and checkpoint.* may change between a run and its resume)");
+           " (only run.steps, run.threads, run.min_particles_per_thread, run.progress_interval_s, "
+           "run.output_dir, run.name, contact.neighbour_skin_fraction and checkpoint.* may change "
+           "between a run and its resume)");
     neutral = all;
   }
   if (std::memcmp(&ck.dt, &rc.scene.dt, sizeof(double)) != 0)
