@@ -257,6 +257,9 @@ class SimulationT final : public Simulation {
   };
   struct Slots {
     std::vector<uint32_t> ri, rj;            // rows of i and j
+    // Store indices of i and j now (cur_ of ri, rj), refreshed by the step after cur_ changes;
+    // a slot of a removed row holds ci = cj = 0.
+    std::vector<uint32_t> ci, cj;
     std::vector<uint32_t> a, b;              // ids of i and j (a < b)
     std::vector<History> hist, old_hist;     // this step's / last step's
     std::vector<uint8_t> live, old_live;     // in range this step / last step
@@ -521,6 +524,7 @@ class SimulationT final : public Simulation {
     // apart than r_p + r_q + range + skin is then still farther than r_p + r_q + range.
     if (!nb_valid_ || 4.0 * max_disp2_ > 0.81 * skin_ * skin_) build_neighbours();
     const bool set_cur = !cur_valid_;
+    if (set_cur) slot_cur_valid_ = false;
     wc_.tl_p.resize(nt), wc_.tl_q.resize(nt), wc_.start.resize(n + 1);
     const double range = range_;
 #pragma omp parallel num_threads(nt)
@@ -629,7 +633,7 @@ class SimulationT final : public Simulation {
     std::vector<size_t> off(size_t(nl) + 1, 0);  // each thread list's first slot
     for (long t = 0; t < nl; ++t) off[t + 1] = off[t] + nb_tl_[t].size() / 2;
     const size_t m = off[nl];
-    S.ri.resize(m), S.rj.resize(m), S.a.resize(m), S.b.resize(m);
+    S.ri.resize(m), S.rj.resize(m), S.ci.resize(m), S.cj.resize(m), S.a.resize(m), S.b.resize(m);
     S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
     S.fc.assign(m, SlotForce{});
     S.g_start.assign(n + 1, 0);
@@ -646,7 +650,7 @@ class SimulationT final : public Simulation {
         for (size_t u = 0; u < ab.size(); u += 2, ++k) {
           const uint32_t p = ab[u], q = ab[u + 1];
           const bool flip = st_.id[q] < st_.id[p];
-          S.ri[k] = flip ? q : p, S.rj[k] = flip ? p : q;
+          S.ri[k] = S.ci[k] = flip ? q : p, S.rj[k] = S.cj[k] = flip ? p : q;  // cur_ = identity
           S.a[k] = st_.id[S.ri[k]], S.b[k] = st_.id[S.rj[k]];
           const int64_t old = src.find(S.a[k], S.b[k]);
           if (old >= 0 && (from_stash || sl_.old_live[old]))
@@ -677,7 +681,7 @@ class SimulationT final : public Simulation {
     stash_consumed_ = stash_valid_;
     stash_valid_ = false;
     rebuilt_ = true;
-    nb_valid_ = true, cur_valid_ = true;
+    nb_valid_ = true, cur_valid_ = true, slot_cur_valid_ = true;
     ++times_.neighbour_builds;
   }
 
@@ -745,6 +749,16 @@ class SimulationT final : public Simulation {
     const double* __restrict Y = st_.y.data();
     const double* __restrict Z = st_.z.data();
     const double* __restrict Rad = st_.radius.data();
+    // Local pointers: the stores below (uint8_t may alias anything) would otherwise make the
+    // compiler reload every vector's data pointer for each slot.
+    const uint32_t* __restrict Ri = S.ri.data();
+    const uint32_t* __restrict Rj = S.rj.data();
+    uint32_t* __restrict Ci = S.ci.data();
+    uint32_t* __restrict Cj = S.cj.data();
+    const uint32_t* __restrict Cur = cur_.data();
+    uint8_t* __restrict Live = S.live.data();
+    SlotForce* __restrict Fc = S.fc.data();
+    const bool refresh = !slot_cur_valid_;  // cur_ changed: ci, cj follow it
     // Rows with a pair in range, one array per thread (a shared one would have both threads
     // storing into the same cache lines for every contact); the gather ORs them.
     std::vector<uint8_t>& mine = row_touch_[size_t(omp_get_thread_num())];
@@ -754,13 +768,17 @@ class SimulationT final : public Simulation {
 #pragma omp for schedule(guided, 2) nowait
     for (long kb = 0; kb < m; kb += kBlock) {
       const long ke = std::min(m, kb + kBlock);
-      uint32_t sel[kBlock], I[kBlock], J[kBlock];
+      uint32_t sel[kBlock];
       double D2[kBlock];
       int cnt = 0;
+      if (refresh)
+        for (long s = kb; s < ke; ++s) {
+          uint32_t i = Cur[Ri[s]], j = Cur[Rj[s]];
+          const bool dead = (i == kDead) | (j == kDead);
+          Ci[s] = dead ? 0 : i, Cj[s] = dead ? 0 : j;
+        }
       for (long s = kb; s < ke; ++s) {
-        uint32_t i = cur_[S.ri[s]], j = cur_[S.rj[s]];
-        const bool dead = (i == kDead) | (j == kDead);
-        i = dead ? 0 : i, j = dead ? 0 : j;
+        const uint32_t i = Ci[s], j = Cj[s];
         const double dx = X[j] - X[i], dy = Y[j] - Y[i];
         double d2 = dx * dx + dy * dy;
         if constexpr (Dim == 3) {
@@ -768,19 +786,23 @@ class SimulationT final : public Simulation {
           d2 += dz * dz;
         }
         const double rr = (Rad[i] + Rad[j]) + range;
-        const bool in = !dead & (d2 < rr * rr);
-        S.live[s] = in;
+        const bool in = (i != j) & (d2 < rr * rr);  // i = j: a removed row's slot
+        Live[s] = in;
         // The gather adds these +0 for a slot out of range (in quasi-2D it reads f_x, f_y, c_z).
-        S.fc[s] = SlotForce{};
-        sel[cnt] = uint32_t(s), I[cnt] = i, J[cnt] = j, D2[cnt] = d2;
+        Fc[s] = SlotForce{};
+        sel[cnt] = uint32_t(s), D2[cnt] = d2;
         cnt += in;
       }
-      physics::ContactGeom G[kBlock];
+      // Not default-initialised (16 geometries per block); each member is set below.
+      union Geom {
+        physics::ContactGeom g;
+        Geom() {}
+      } G[kBlock];
       size_t mat[kBlock];  // index into pp_params_
       for (int u = 0; u < cnt; ++u) {
-        const uint32_t i = I[u], j = J[u];
+        const uint32_t i = Ci[sel[u]], j = Cj[sel[u]];
         const double ri = Rad[i], rj = Rad[j];
-        physics::ContactGeom& g = G[u];
+        physics::ContactGeom& g = G[u].g;
         const double dist = std::sqrt(D2[u]);
         if constexpr (Dim == 2) {
           // In-plane scalars: the same values, bit for bit, as the 3-vector form below (every
@@ -805,6 +827,7 @@ class SimulationT final : public Simulation {
         g.overlap = ri + rj - dist;
         g.Rstar = ri * rj / (ri + rj);
         if constexpr (Law::uses_mass) g.mstar = st_.mass[i] * st_.mass[j] / (st_.mass[i] + st_.mass[j]);
+        else g.mstar = 0.0;
         g.dt = dt;
         g.planar = Dim == 2;
         over += g.overlap > lim * std::min(ri, rj);
@@ -812,18 +835,18 @@ class SimulationT final : public Simulation {
       }
       for (int u = 0; u < cnt; ++u) {
         const uint32_t s = sel[u];
-        const physics::ContactGeom& g = G[u];
+        const physics::ContactGeom& g = G[u].g;
         History& h = S.hist[s];
         h = S.old_live[s] ? S.old_hist[s] : History{};
         const physics::ContactForce r = Law::compute(pp_params_[mat[u]], g, h);
         active += r.active;
-        Touch[S.ri[s]] = 1, Touch[S.rj[s]] = 1;
+        Touch[Ri[s]] = 1, Touch[Rj[s]] = 1;
         if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
-          S.fc[s].f[0] = r.force[0], S.fc[s].f[1] = r.force[1];
-          S.fc[s].c[0] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
+          Fc[s].f[0] = r.force[0], Fc[s].f[1] = r.force[1];
+          Fc[s].c[0] = g.n[0] * r.tang[1] - g.n[1] * r.tang[0];
         } else {
           const Vec3 cvec = g.n.cross(r.tang);
-          for (int e = 0; e < 3; ++e) S.fc[s].f[e] = r.force[e], S.fc[s].c[e] = cvec[e];
+          for (int e = 0; e < 3; ++e) Fc[s].f[e] = r.force[e], Fc[s].c[e] = cvec[e];
         }
       }
     }
@@ -1136,6 +1159,7 @@ class SimulationT final : public Simulation {
       pair_forces(ap, over_p);
       wall_forces(aw, over_w);
     }
+    slot_cur_valid_ = true;  // pair_forces refreshed ci, cj
     active_pairs_ = ap, active_walls_ = aw;
     if (over_p > 0) overlap_error(false);
     if (over_w > 0) overlap_error(true);
@@ -1173,6 +1197,7 @@ class SimulationT final : public Simulation {
   std::vector<uint32_t> cur_;            // by row: store index now (kDead if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
   bool nb_valid_ = false, cur_valid_ = false;
+  bool slot_cur_valid_ = false;          // the slots' ci, cj are cur_ of their rows
   std::vector<uint32_t> cell_, cell_new_, cell_start_, perm_;
   std::vector<uint32_t> cell_hist_;      // sort: per thread block, per cell (counts, then slots)
   std::vector<char> unsorted_;           // sort: per thread block, out of cell order
