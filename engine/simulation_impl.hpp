@@ -93,6 +93,7 @@ class SimulationT final : public Simulation {
   const ParticleStore& particles() const override { return st_; }
   ParticleStore& particles_mut() override {
     cells_valid_ = false;
+    planar_clean_ = false;  // the caller may set any field
     nb_valid_ = false;    // the caller may move, add or reorder particles
     prev_valid_ = false;  // the caller may reorder: find last step's contacts by id
     energy_window_.clear();  // the caller may change the energy
@@ -333,42 +334,77 @@ class SimulationT final : public Simulation {
     return std::min<long>(c, ncell_[d] - 1);  // v == hi belongs to the last cell
   }
 
+  // The sort's scan of one particle: its displacement since the neighbour list was built
+  // (into d2max, if track), whether it is inside the domain (else bad = min(bad, p)), its cell
+  // into cell[p] and whether that differs from old[p] (if compare). The grid is a local copy:
+  // the callers store doubles, which the compiler must assume could alias spec_'s.
+  struct ScanGrid {
+    double lo[3], hi[3], inv[3];
+    long nc[3];
+    bool track, compare;
+    const uint32_t* row_of;
+    const double *x0, *y0, *z0;
+    const uint32_t* old;
+    uint32_t* cell;
+  };
+  ScanGrid scan_grid(bool track, bool compare) {
+    ScanGrid G{};
+    for (int d = 0; d < 3; ++d)
+      G.lo[d] = spec_.lo[d], G.hi[d] = spec_.hi[d], G.inv[d] = inv_cell_[d], G.nc[d] = ncell_[d];
+    G.track = track, G.compare = compare;
+    G.row_of = row_of_.data(), G.x0 = x0_.data(), G.y0 = y0_.data(), G.z0 = z0_.data();
+    G.old = cell_.data(), G.cell = cell_new_.data();
+    return G;
+  }
+  static void scan_cell(const ScanGrid& G, long p, double x, double y, double z, double& d2max,
+                        long& bad, int& changed) {
+    if (G.track) {
+      const uint32_t a = G.row_of[p];
+      const double dx = x - G.x0[a], dy = y - G.y0[a];
+      double d2 = dx * dx + dy * dy;
+      if constexpr (Dim == 3) {
+        const double dz = z - G.z0[a];
+        d2 += dz * dz;
+      }
+      d2max = std::max(d2max, d2);
+    }
+    bool in = (x >= G.lo[0]) & (x <= G.hi[0]) & (y >= G.lo[1]) & (y <= G.hi[1]);  // false for NaN
+    if constexpr (Dim == 3) in = in & (z >= G.lo[2]) & (z <= G.hi[2]);
+    if (!in) {
+      bad = std::min(bad, p);
+      G.cell[p] = 0;
+      return;
+    }
+    // cell_coord's expression
+    auto coord = [&G](double v, int d) {
+      return std::min<long>(static_cast<long>((v - G.lo[d]) * G.inv[d]), G.nc[d] - 1);
+    };
+    long c = coord(x, 0) + G.nc[0] * coord(y, 1);
+    if constexpr (Dim == 3) c += G.nc[0] * G.nc[1] * coord(z, 2);
+    G.cell[p] = static_cast<uint32_t>(c);
+    if (G.compare) changed |= int(G.old[p] != uint32_t(c));
+  }
+
   void sort_by_cell() {
     const long n = static_cast<long>(st_.size());
-    cell_new_.resize(n);
     long bad = n;  // first particle (store index) outside the domain or not finite
     const bool compare = cells_valid_ && cell_.size() == size_t(n);
     int changed = 0;
-    const double lo[3] = {spec_.lo[0], spec_.lo[1], spec_.lo[2]};
-    const double hi[3] = {spec_.hi[0], spec_.hi[1], spec_.hi[2]};
-    const bool track = nb_valid_;  // largest displacement since the neighbour list was built
     double d2max = 0;
+    // Done by last step's integration, unless something moved, removed or re-gridded the
+    // particles since (each of which clears cells_valid_).
+    if (scan_.valid && cells_valid_ && cell_new_.size() == size_t(n)) {
+      bad = scan_.bad, changed = scan_.changed, d2max = scan_.d2max;
+    } else {
+      cell_new_.resize(n);
+      // track: the largest displacement since the neighbour list was built
+      const ScanGrid G = scan_grid(nb_valid_, compare);
 #pragma omp parallel for schedule(static) reduction(min : bad) reduction(| : changed) \
     reduction(max : d2max)
-    for (long p = 0; p < n; ++p) {
-      const double x = st_.x[p], y = st_.y[p], z = Dim == 3 ? st_.z[p] : 0.0;
-      if (track) {
-        const uint32_t a = row_of_[p];
-        const double dx = x - x0_[a], dy = y - y0_[a];
-        double d2 = dx * dx + dy * dy;
-        if constexpr (Dim == 3) {
-          const double dz = z - z0_[a];
-          d2 += dz * dz;
-        }
-        d2max = std::max(d2max, d2);
-      }
-      bool in = (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]);  // false for NaN
-      if constexpr (Dim == 3) in = in & (z >= lo[2]) & (z <= hi[2]);
-      if (!in) {
-        bad = std::min(bad, p);
-        cell_new_[p] = 0;
-        continue;
-      }
-      long c = cell_coord(x, 0) + ncell_[0] * cell_coord(y, 1);
-      if constexpr (Dim == 3) c += ncell_[0] * ncell_[1] * cell_coord(z, 2);
-      cell_new_[p] = static_cast<uint32_t>(c);
-      if (compare) changed |= int(cell_[p] != uint32_t(c));
+      for (long p = 0; p < n; ++p)
+        scan_cell(G, p, st_.x[p], st_.y[p], Dim == 3 ? st_.z[p] : 0.0, d2max, bad, changed);
     }
+    scan_.valid = false;
     changed = changed || !compare;
     max_disp2_ = d2max;
     if (bad < n) {
@@ -1028,7 +1064,20 @@ class SimulationT final : public Simulation {
     // same bits without two divisions per particle.
     const bool undamped = beta == 0.0;
     const Vec3 g = spec_.gravity;
+    // Quasi-2D: only x, y, v_x, v_y, w_z, f_x, f_y, t_z change; the others are zero (as
+    // load_particles sets them; after particles_mut they are zeroed once here).
+    if (Dim == 2 && !planar_clean_) {
+      for (auto* f : {&st_.z, &st_.vz, &st_.wx, &st_.wy, &st_.fz, &st_.tx, &st_.ty})
+        std::fill(f->begin(), f->end(), 0.0);
+      planar_clean_ = true;
+    }
+    // The next step's sort scan (scan_cell) on the new positions, while they are in registers.
+    cell_new_.resize(n);
+    const ScanGrid SG = scan_grid(nb_valid_, cells_valid_ && cell_.size() == size_t(n));
     long bad_force = n, bad = n;  // first particle with a non-finite force / result
+    long sbad = n;
+    int schanged = 0;
+    double sd2 = 0;
 #pragma omp parallel
     {
       // Pass 1: forces and torques. All are checked before any particle moves, so a
@@ -1036,8 +1085,9 @@ class SimulationT final : public Simulation {
 #pragma omp for schedule(static) reduction(min : bad_force)
       for (long p = 0; p < n; ++p) {
         const double m = st_.mass[p], r = st_.radius[p];
-        double F[3] = {m * g[0] + 0.0, m * g[1] + 0.0, m * g[2] + 0.0}, T[3] = {0, 0, 0};
-        // Quasi-2D: forces lie in the plane and torques along z, so only those are summed.
+        // Quasi-2D: forces lie in the plane and torques along z, so only those are summed
+        // (F[2] and T[0..1] stay 0).
+        double F[3] = {m * g[0] + 0.0, m * g[1] + 0.0, Dim == 3 ? m * g[2] + 0.0 : 0.0}, T[3] = {0, 0, 0};
         constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
         // Pairs in ascending partner id, branch-free: a slot out of range holds f = c = +0,
         // and adding +-0 changes no sum here (F and T start from m g + 0 and 0, never -0, and a
@@ -1060,32 +1110,41 @@ class SimulationT final : public Simulation {
           for (int e = f0; e < f1; ++e) F[e] += W.f[e][k];
           for (int e = t0; e < 3; ++e) T[e] += r * W.c[e][k];
         }
-        if (Dim == 2) F[2] = 0, T[0] = 0, T[1] = 0;
-        st_.fx[p] = F[0], st_.fy[p] = F[1], st_.fz[p] = F[2];
-        st_.tx[p] = T[0], st_.ty[p] = T[1], st_.tz[p] = T[2];
-        if (!std::isfinite(F[0] + F[1] + F[2] + T[0] + T[1] + T[2])) bad_force = std::min(bad_force, p);
+        st_.fx[p] = F[0], st_.fy[p] = F[1], st_.tz[p] = T[2];
+        if constexpr (Dim == 3) st_.fz[p] = F[2], st_.tx[p] = T[0], st_.ty[p] = T[1];
+        // In quasi-2D the zero terms would change neither the sum's value nor its finiteness.
+        const double sum = Dim == 3 ? F[0] + F[1] + F[2] + T[0] + T[1] + T[2] : F[0] + F[1] + T[2];
+        if (!std::isfinite(sum)) bad_force = std::min(bad_force, p);
       }  // implicit barrier: every thread sees the same bad_force
       if (bad_force == n) {
-#pragma omp for schedule(static) reduction(min : bad)
+#pragma omp for schedule(static) reduction(min : bad, sbad) reduction(| : schanged) reduction(max : sd2)
         for (long p = 0; p < n; ++p) {
           const double m = st_.mass[p], I = st_.inertia[p];
-          const double F[3] = {st_.fx[p], st_.fy[p], st_.fz[p]};
-          const double T[3] = {st_.tx[p], st_.ty[p], st_.tz[p]};
-          const double ct = (absolute ? beta / m : beta) * 0.5 * dt;
-          const double cr = (absolute ? beta / I : beta) * 0.5 * dt;
+          const double F[3] = {st_.fx[p], st_.fy[p], Dim == 3 ? st_.fz[p] : 0.0};
+          const double T[3] = {Dim == 3 ? st_.tx[p] : 0.0, Dim == 3 ? st_.ty[p] : 0.0, st_.tz[p]};
           double* v[3] = {&st_.vx[p], &st_.vy[p], &st_.vz[p]};
           double* x[3] = {&st_.x[p], &st_.y[p], &st_.z[p]};
           double* w[3] = {&st_.wx[p], &st_.wy[p], &st_.wz[p]};
-          for (int e = 0; e < Dim; ++e) {
-            *v[e] = undamped ? *v[e] + F[e] / m * dt : (*v[e] * (1.0 - ct) + F[e] / m * dt) / (1.0 + ct);
-            *x[e] += *v[e] * dt;
+          if (undamped) {
+            for (int e = 0; e < Dim; ++e) *v[e] += F[e] / m * dt, *x[e] += *v[e] * dt;
+            for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e) *w[e] += T[e] / I * dt;
+          } else {
+            const double ct = (absolute ? beta / m : beta) * 0.5 * dt;
+            const double cr = (absolute ? beta / I : beta) * 0.5 * dt;
+            for (int e = 0; e < Dim; ++e) {
+              *v[e] = (*v[e] * (1.0 - ct) + F[e] / m * dt) / (1.0 + ct);
+              *x[e] += *v[e] * dt;
+            }
+            for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e)
+              *w[e] = (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
           }
-          for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e)
-            *w[e] = undamped ? *w[e] + T[e] / I * dt : (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
-          if (!std::isfinite(*v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2])) bad = std::min(bad, p);
+          const double sum = Dim == 3 ? *v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2] : *v[0] + *v[1] + *w[2];
+          if (!std::isfinite(sum)) bad = std::min(bad, p);
+          scan_cell(SG, p, *x[0], *x[1], Dim == 3 ? *x[2] : 0.0, sd2, sbad, schanged);
         }
       }
     }
+    if (bad_force == n && bad == n) scan_ = {true, schanged, sbad, sd2};
     if (bad_force < n) {
       const std::string msg = non_finite_message(bad_force);
       // The failed step's forces are not kept: no output may hold a non-finite value.
@@ -1198,6 +1257,13 @@ class SimulationT final : public Simulation {
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
   bool nb_valid_ = false, cur_valid_ = false;
   bool slot_cur_valid_ = false;          // the slots' ci, cj are cur_ of their rows
+  bool planar_clean_ = false;            // quasi-2D: the out-of-plane fields are zero
+  struct Scan {  // the sort's scan (scan_cell) of the positions now, done by the integration
+    bool valid = false;
+    int changed = 0;
+    long bad = 0;
+    double d2max = 0;
+  } scan_;
   std::vector<uint32_t> cell_, cell_new_, cell_start_, perm_;
   std::vector<uint32_t> cell_hist_;      // sort: per thread block, per cell (counts, then slots)
   std::vector<char> unsorted_;           // sort: per thread block, out of cell order
