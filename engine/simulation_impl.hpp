@@ -664,14 +664,17 @@ class SimulationT final : public Simulation {
     for (uint32_t a : src_a) n_ids = std::max(n_ids, a + 1);
     HistoryMap src;
     src.build(src_a, src_b, n_ids);
-    Slots S;
+    // The buffers of the list before last (spare_) are reused: no allocation, and no value
+    // initialisation of the histories, which are written before they are read (hist for
+    // slots in range, old_hist where old_live).
+    Slots S = std::move(spare_);
     const long nl = long(nb_tl_.size());
     std::vector<size_t> off(size_t(nl) + 1, 0);  // each thread list's first slot
     for (long t = 0; t < nl; ++t) off[t + 1] = off[t] + nb_tl_[t].size() / 2;
     const size_t m = off[nl];
     S.ri.resize(m), S.rj.resize(m), S.ci.resize(m), S.cj.resize(m), S.a.resize(m), S.b.resize(m);
     S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
-    S.fc.assign(m, SlotForce{});
+    S.fc.resize(m);  // written for every slot each step
     S.g_start.assign(n + 1, 0);
     std::vector<uint32_t> fill;
     auto bump = [](uint32_t& c) { return std::atomic_ref<uint32_t>(c).fetch_add(1, std::memory_order_relaxed); };
@@ -1184,6 +1187,7 @@ class SimulationT final : public Simulation {
       throw;
     }
     if (rebuilt_) {
+      spare_ = std::move(prev_sl_);
       prev_sl_ = Slots{};
       if (stash_consumed_) stash_a_.clear(), stash_b_.clear(), stash_hist_.clear();
     }
@@ -1247,6 +1251,7 @@ class SimulationT final : public Simulation {
   std::vector<History> stash_hist_;
   bool stash_valid_ = false;
   Slots prev_sl_;              // the slots before this step's rebuild, until it completes
+  Slots spare_;                // then their buffers, for the next rebuild
   bool rebuilt_ = false, stash_consumed_ = false;  // this step rebuilt the list / from the stash
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
