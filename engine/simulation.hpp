@@ -39,7 +39,9 @@ class Simulation {
 
   virtual const SceneSpec& scene() const = 0;
   virtual const ParticleStore& particles() const = 0;
-  virtual ParticleStore& particles_mut() = 0;  // callers must not break ids or sort invariants
+  // Callers must not break ids or sort invariants, and must call it again before each change
+  // (it invalidates the cached cells, neighbour list and contact links).
+  virtual ParticleStore& particles_mut() = 0;
   virtual uint64_t step() const = 0;
   virtual double time() const = 0;
   virtual double dt() const = 0;

@@ -19,6 +19,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <new>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -832,7 +833,8 @@ class SimulationT final : public Simulation {
         sel[cnt] = uint32_t(s), D2[cnt] = d2;
         cnt += in;
       }
-      // Not default-initialised (16 geometries per block); each member is set below.
+      // Storage for 16 geometries, not default-initialised as a block; each one's lifetime
+      // starts below, where all its members are then set (the compiler drops the zeroing).
       union Geom {
         physics::ContactGeom g;
         Geom() {}
@@ -841,7 +843,7 @@ class SimulationT final : public Simulation {
       for (int u = 0; u < cnt; ++u) {
         const uint32_t i = Ci[sel[u]], j = Cj[sel[u]];
         const double ri = Rad[i], rj = Rad[j];
-        physics::ContactGeom& g = G[u].g;
+        physics::ContactGeom& g = *::new (static_cast<void*>(&G[u].g)) physics::ContactGeom;
         const double dist = std::sqrt(D2[u]);
         if constexpr (Dim == 2) {
           // In-plane scalars: the same values, bit for bit, as the 3-vector form below (every
@@ -1067,13 +1069,12 @@ class SimulationT final : public Simulation {
     // same bits without two divisions per particle.
     const bool undamped = beta == 0.0;
     const Vec3 g = spec_.gravity;
-    // Quasi-2D: only x, y, v_x, v_y, w_z, f_x, f_y, t_z change; the others are zero (as
-    // load_particles sets them; after particles_mut they are zeroed once here).
-    if (Dim == 2 && !planar_clean_) {
-      for (auto* f : {&st_.z, &st_.vz, &st_.wx, &st_.wy, &st_.fz, &st_.tx, &st_.ty})
-        std::fill(f->begin(), f->end(), 0.0);
-      planar_clean_ = true;
-    }
+    // Quasi-2D: the passes write only the in-plane fields. f_z, t_x, t_y are zero (as
+    // load_particles sets them; after particles_mut they are zeroed here); v_z, w_x, w_y are
+    // not integrated, so they stay finite once checked (after particles_mut, below).
+    const bool check_inert = Dim == 2 && !planar_clean_;
+    if (check_inert)
+      for (auto* f : {&st_.fz, &st_.tx, &st_.ty}) std::fill(f->begin(), f->end(), 0.0);
     // The next step's sort scan (scan_cell) on the new positions, while they are in registers.
     cell_new_.resize(n);
     const ScanGrid SG = scan_grid(nb_valid_, cells_valid_ && cell_.size() == size_t(n));
@@ -1141,13 +1142,15 @@ class SimulationT final : public Simulation {
             for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e)
               *w[e] = (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
           }
-          const double sum = Dim == 3 ? *v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2] : *v[0] + *v[1] + *w[2];
-          if (!std::isfinite(sum)) bad = std::min(bad, p);
+          const bool fin = Dim == 3 ? std::isfinite(*v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2])
+                                    : std::isfinite(*v[0] + *v[1] + *w[2]) &&
+                                          (!check_inert || std::isfinite(*v[2] + *w[0] + *w[1]));
+          if (!fin) bad = std::min(bad, p);
           scan_cell(SG, p, *x[0], *x[1], Dim == 3 ? *x[2] : 0.0, sd2, sbad, schanged);
         }
       }
     }
-    if (bad_force == n && bad == n) scan_ = {true, schanged, sbad, sd2};
+    if (bad_force == n && bad == n) scan_ = {true, schanged, sbad, sd2}, planar_clean_ = true;
     if (bad_force < n) {
       const std::string msg = non_finite_message(bad_force);
       // The failed step's forces are not kept: no output may hold a non-finite value.
@@ -1262,7 +1265,7 @@ class SimulationT final : public Simulation {
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
   bool nb_valid_ = false, cur_valid_ = false;
   bool slot_cur_valid_ = false;          // the slots' ci, cj are cur_ of their rows
-  bool planar_clean_ = false;            // quasi-2D: the out-of-plane fields are zero
+  bool planar_clean_ = false;            // quasi-2D: f_z, t_x, t_y zero, v_z, w_x, w_y finite
   struct Scan {  // the sort's scan (scan_cell) of the positions now, done by the integration
     bool valid = false;
     int changed = 0;

@@ -210,6 +210,50 @@ TEST(Determinism, SparseGasSortGivesTheSameBitsFor1And2Threads) {
   EXPECT_EQ(digest(2), digest(1));
 }
 
+// The integration hands the next step's cell sort its scan of the new positions; a change
+// through particles_mut between steps must void it: a particle put outside the domain is
+// reported at the next step, naming it, and nothing moves.
+TEST(Determinism, ParticleMovedOutOfTheDomainBetweenStepsIsReported) {
+  auto sim = make_simulation(moving_box(2));
+  sim->run(200, {});
+  ParticleStore& P = sim->particles_mut();
+  const uint32_t id = P.id[17];
+  P.x[17] = sim->scene().hi[0] + 1.0;
+  const ParticleStore before = sim->particles();
+  try {
+    sim->run(1, {});
+    FAIL() << "no error for a particle outside the domain";
+  } catch (const RunError& e) {
+    EXPECT_NE(std::string(e.what()).find("particle id " + std::to_string(id) + " left the domain"),
+              std::string::npos) << e.what();
+  }
+  EXPECT_EQ(sim->particles().x, before.x);
+  EXPECT_EQ(sim->step(), 200u);
+}
+
+// Quasi-2D integrates x, y, v_x, v_y and w_z only; out-of-plane values a caller sets (a
+// foreign checkpoint) stay as they are, and a non-finite one is still caught.
+TEST(Determinism, QuasiTwoDKeepsAndChecksTheOutOfPlaneFields) {
+  auto sim = make_simulation(moving_box(2));
+  sim->run(100, {});
+  {
+    ParticleStore& P = sim->particles_mut();
+    P.vz[3] = 0.5, P.wx[4] = 2.0;
+  }
+  const uint32_t a = sim->particles().id[3], b = sim->particles().id[4];
+  sim->run(300, {});
+  const ParticleStore& P = sim->particles();
+  for (size_t k = 0; k < P.size(); ++k) {
+    EXPECT_EQ(P.vz[k], P.id[k] == a ? 0.5 : 0.0);
+    EXPECT_EQ(P.wx[k], P.id[k] == b ? 2.0 : 0.0);
+    EXPECT_EQ(P.z[k], 0.0);
+    EXPECT_EQ(P.fz[k], 0.0);
+  }
+  sim->particles_mut().wy[9] = std::nan("");
+  EXPECT_THROW(sim->run(1, {}), RunError);
+  EXPECT_EQ(sim->step(), 400u);
+}
+
 TEST(ParticleStore, EveryFieldIsPermuted) {
   ParticleStore st;
   const size_t n = 7;
