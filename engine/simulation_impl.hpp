@@ -330,10 +330,10 @@ class SimulationT final : public Simulation {
   }
 
   // ---- 1. sort by cell ----------------------------------------------------------------------
-  long cell_coord(double v, int d) const {
-    long c = static_cast<long>((v - spec_.lo[d]) * inv_cell_[d]);
-    return std::min<long>(c, ncell_[d] - 1);  // v == hi belongs to the last cell
+  static long cell_coord(double v, double lo, double inv, long nc) {
+    return std::min<long>(static_cast<long>((v - lo) * inv), nc - 1);  // v == hi: the last cell
   }
+  long cell_coord(double v, int d) const { return cell_coord(v, spec_.lo[d], inv_cell_[d], ncell_[d]); }
 
   // The sort's scan of one particle: its displacement since the neighbour list was built
   // (into d2max, if track), whether it is inside the domain (else bad = min(bad, p)), its cell
@@ -376,10 +376,7 @@ class SimulationT final : public Simulation {
       G.cell[p] = 0;
       return;
     }
-    // cell_coord's expression
-    auto coord = [&G](double v, int d) {
-      return std::min<long>(static_cast<long>((v - G.lo[d]) * G.inv[d]), G.nc[d] - 1);
-    };
+    auto coord = [&G](double v, int d) { return cell_coord(v, G.lo[d], G.inv[d], G.nc[d]); };
     long c = coord(x, 0) + G.nc[0] * coord(y, 1);
     if constexpr (Dim == 3) c += G.nc[0] * G.nc[1] * coord(z, 2);
     G.cell[p] = static_cast<uint32_t>(c);
