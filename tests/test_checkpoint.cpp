@@ -404,7 +404,9 @@ TEST(Checkpoint, KillNineAtSeveralMomentsThenResumeReachesTheSameDigest) {
     std::this_thread::sleep_for(std::chrono::duration<double>(delay));
     ::kill(pid, SIGKILL);
     wait_exit(pid);
-    if (delay == 0.0) EXPECT_FALSE(fs::exists(run / "summary.json"));  // killed mid-run
+    if (delay == 0.0) {
+      EXPECT_FALSE(fs::exists(run / "summary.json"));  // killed mid-run
+    }
     expect_all_checkpoints_verify(run);
     ASSERT_EQ(cli("resume " + sh_quote(run) + " --threads 1"), 0)
         << "after kill -9 at delay " << delay;

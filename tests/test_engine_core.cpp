@@ -145,7 +145,9 @@ std::string moving_box_digest(int dim, double skin, int threads, uint64_t steps,
     sim->run(steps, count);
   }
   EXPECT_GT(contact_steps, 0.01 * double(steps * s.particles.size()));
-  if (skin > 0) EXPECT_GT(sim->phase_times().neighbour_builds, skin < 0.1 ? 20u : 1u);
+  if (skin > 0) {
+    EXPECT_GT(sim->phase_times().neighbour_builds, skin < 0.1 ? 20u : 1u);
+  }
   omp_set_num_threads(2);
   return state_digest(*sim);
 }
@@ -553,8 +555,10 @@ TEST(History, ExportHoldsNoRemovedParticleAndIsInKeyOrder) {
     for (size_t k = 0; k < q.a.size(); ++k) {
       ASSERT_TRUE(q.a[k] % 5 != 0 && q.b[k] % 5 != 0) << "variant " << variant << ": pair ("
                                                     << q.a[k] << ", " << q.b[k] << ") of a removed particle";
-      if (k > 0) ASSERT_TRUE(q.a[k - 1] < q.a[k] || (q.a[k - 1] == q.a[k] && q.b[k - 1] < q.b[k]))
-          << "variant " << variant << ": not in key order at " << k;
+      if (k > 0) {
+        ASSERT_TRUE(q.a[k - 1] < q.a[k] || (q.a[k - 1] == q.a[k] && q.b[k - 1] < q.b[k]))
+            << "variant " << variant << ": not in key order at " << k;
+      }
     }
   }
 }
