@@ -7,7 +7,8 @@
 //      from each cell's wall list every step, their history found by id key.
 //   3+4. per slot in range and per wall contact: the law, last step's history in, this step's out
 //   5+6. per particle: gather its contacts (pairs by ascending partner id, then walls in wall
-//      order), integrate paper eq. 1-4
+//      order), integrate paper eq. 1-4, and scan the new position for the next step's sort
+//      (cell, domain test, displacement since the list build)
 // Every bit is independent of the thread count and of when the list was built: a pair's law
 // sees only its own history and geometry, and each particle sums its forces in an order fixed
 // by ids. No floating-point atomics.
