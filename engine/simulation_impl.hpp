@@ -27,6 +27,7 @@
 
 #include "engine/errors.hpp"
 #include "engine/history_map.hpp"
+#include "engine/integrate.hpp"
 #include "engine/simulation.hpp"
 #include "physics/contact_law.hpp"
 #include "physics/registry.hpp"
@@ -331,24 +332,11 @@ class SimulationT final : public Simulation {
   }
 
   // ---- 1. sort by cell ----------------------------------------------------------------------
-  static long cell_coord(double v, double lo, double inv, long nc) {
-    return std::min<long>(static_cast<long>((v - lo) * inv), nc - 1);  // v == hi: the last cell
+  long cell_coord(double v, int d) const {
+    return granaria::cell_coord(v, spec_.lo[d], inv_cell_[d], ncell_[d]);
   }
-  long cell_coord(double v, int d) const { return cell_coord(v, spec_.lo[d], inv_cell_[d], ncell_[d]); }
-
-  // The sort's scan of one particle: its displacement since the neighbour list was built
-  // (into d2max, if track), whether it is inside the domain (else bad = min(bad, p)), its cell
-  // into cell[p] and whether that differs from old[p] (if compare). The grid is a local copy:
-  // the callers store doubles, which the compiler must assume could alias spec_'s.
-  struct ScanGrid {
-    double lo[3], hi[3], inv[3];
-    long nc[3];
-    bool track, compare;
-    const uint32_t* row_of;
-    const double *x0, *y0, *z0;
-    const uint32_t* old;
-    uint32_t* cell;
-  };
+  // The grid is a local copy: the callers store doubles, which the compiler must assume could
+  // alias spec_'s.
   ScanGrid scan_grid(bool track, bool compare) {
     ScanGrid G{};
     for (int d = 0; d < 3; ++d)
@@ -358,32 +346,6 @@ class SimulationT final : public Simulation {
     G.old = cell_.data(), G.cell = cell_new_.data();
     return G;
   }
-  static void scan_cell(const ScanGrid& G, long p, double x, double y, double z, double& d2max,
-                        long& bad, int& changed) {
-    if (G.track) {
-      const uint32_t a = G.row_of[p];
-      const double dx = x - G.x0[a], dy = y - G.y0[a];
-      double d2 = dx * dx + dy * dy;
-      if constexpr (Dim == 3) {
-        const double dz = z - G.z0[a];
-        d2 += dz * dz;
-      }
-      d2max = std::max(d2max, d2);
-    }
-    bool in = (x >= G.lo[0]) & (x <= G.hi[0]) & (y >= G.lo[1]) & (y <= G.hi[1]);  // false for NaN
-    if constexpr (Dim == 3) in = in & (z >= G.lo[2]) & (z <= G.hi[2]);
-    if (!in) {
-      bad = std::min(bad, p);
-      G.cell[p] = 0;
-      return;
-    }
-    auto coord = [&G](double v, int d) { return cell_coord(v, G.lo[d], G.inv[d], G.nc[d]); };
-    long c = coord(x, 0) + G.nc[0] * coord(y, 1);
-    if constexpr (Dim == 3) c += G.nc[0] * G.nc[1] * coord(z, 2);
-    G.cell[p] = static_cast<uint32_t>(c);
-    if (G.compare) changed |= int(G.old[p] != uint32_t(c));
-  }
-
   void sort_by_cell() {
     const long n = static_cast<long>(st_.size());
     long bad = n;  // first particle (store index) outside the domain or not finite
@@ -401,7 +363,7 @@ class SimulationT final : public Simulation {
 #pragma omp parallel for schedule(static) reduction(min : bad) reduction(| : changed) \
     reduction(max : d2max)
       for (long p = 0; p < n; ++p)
-        scan_cell(G, p, st_.x[p], st_.y[p], Dim == 3 ? st_.z[p] : 0.0, d2max, bad, changed);
+        scan_cell<Dim>(G, p, st_.x[p], st_.y[p], Dim == 3 ? st_.z[p] : 0.0, d2max, bad, changed);
     }
     scan_.valid = false;
     changed = changed || !compare;
@@ -1054,19 +1016,6 @@ class SimulationT final : public Simulation {
   // c = damping (1/s) or beta/m (Absolute); likewise for spin with I.
   void gather_integrate() {
     const long n = static_cast<long>(st_.size());
-    const auto& W = wc_;
-    const uint32_t* __restrict gs = sl_.g_start.data();
-    const uint32_t* __restrict gl = sl_.g_list.data();
-    const SlotForce* __restrict sfc = sl_.fc.data();
-    const uint8_t* touch[2] = {row_touch_[0].data(), row_touch_[touch_team_ > 1 ? 1 : 0].data()};
-    const int tn = touch_team_;
-    const double dt = dt_;
-    const bool absolute = spec_.damping_kind == DampingKind::Absolute;
-    const double beta = spec_.damping;
-    // beta = 0: ct = cr = 0, and v (1 - 0) and / (1 + 0) are exact, so the short form gives the
-    // same bits without two divisions per particle.
-    const bool undamped = beta == 0.0;
-    const Vec3 g = spec_.gravity;
     // Quasi-2D: the passes write only the in-plane fields. f_z, t_x, t_y are zero (as
     // load_particles sets them; after particles_mut they are zeroed here); v_z, w_x, w_y are
     // not integrated, so they stay finite once checked (after particles_mut, below).
@@ -1082,70 +1031,24 @@ class SimulationT final : public Simulation {
     double sd2 = 0;
 #pragma omp parallel
     {
+      // Each thread the same contiguous block of particles in both passes (whole pairs, for
+      // the two-lane kernel); min, | and max are exact in any order.
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+      const long nq = (n + 1) / 2;
+      const long b = std::min(2 * (nq * t / nt), n), e = std::min(2 * (nq * (t + 1) / nt), n);
       // Pass 1: forces and torques. All are checked before any particle moves, so a
       // non-finite force leaves the last completed step intact.
-#pragma omp for schedule(static) reduction(min : bad_force)
-      for (long p = 0; p < n; ++p) {
-        const double m = st_.mass[p], r = st_.radius[p];
-        // Quasi-2D: forces lie in the plane and torques along z, so only those are summed
-        // (F[2] and T[0..1] stay 0).
-        double F[3] = {m * g[0] + 0.0, m * g[1] + 0.0, Dim == 3 ? m * g[2] + 0.0 : 0.0}, T[3] = {0, 0, 0};
-        constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
-        // Pairs in ascending partner id, branch-free: a slot out of range holds f = c = +0,
-        // and adding +-0 changes no sum here (F and T start from m g + 0 and 0, never -0, and a
-        // sum is -0 only if both terms are), so a row without a pair in range skips them all
-        // (half the particles early in the discharge, 98% late). j's side adds -f, negated by
-        // its sign bit (exact).
-        const uint32_t row = row_of_[p];
-        bool any = touch[0][row] | touch[1][row];
-        for (int u = 2; u < tn; ++u) any |= row_touch_[size_t(u)][row] != 0;
-        if (any)
-          for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
-            const uint32_t ent = gl[k];
-            const SlotForce& sf = sfc[ent >> 1];
-            const uint64_t neg = uint64_t(ent & 1) << 63;
-            for (int e = f0; e < f1; ++e)
-              F[e] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[e]) ^ neg);
-            for (int e = t0; e < 3; ++e) T[e] += r * sf.c[e - t0];
-          }
-        for (uint32_t k = W.start[p]; k < W.start[p + 1]; ++k) {
-          for (int e = f0; e < f1; ++e) F[e] += W.f[e][k];
-          for (int e = t0; e < 3; ++e) T[e] += r * W.c[e][k];
-        }
-        st_.fx[p] = F[0], st_.fy[p] = F[1], st_.tz[p] = T[2];
-        if constexpr (Dim == 3) st_.fz[p] = F[2], st_.tx[p] = T[0], st_.ty[p] = T[1];
-        // In quasi-2D the zero terms would change neither the sum's value nor its finiteness.
-        const double sum = Dim == 3 ? F[0] + F[1] + F[2] + T[0] + T[1] + T[2] : F[0] + F[1] + T[2];
-        if (!std::isfinite(sum)) bad_force = std::min(bad_force, p);
-      }  // implicit barrier: every thread sees the same bad_force
-      if (bad_force == n) {
-#pragma omp for schedule(static) reduction(min : bad, sbad) reduction(| : schanged) reduction(max : sd2)
-        for (long p = 0; p < n; ++p) {
-          const double m = st_.mass[p], I = st_.inertia[p];
-          const double F[3] = {st_.fx[p], st_.fy[p], Dim == 3 ? st_.fz[p] : 0.0};
-          const double T[3] = {Dim == 3 ? st_.tx[p] : 0.0, Dim == 3 ? st_.ty[p] : 0.0, st_.tz[p]};
-          double* v[3] = {&st_.vx[p], &st_.vy[p], &st_.vz[p]};
-          double* x[3] = {&st_.x[p], &st_.y[p], &st_.z[p]};
-          double* w[3] = {&st_.wx[p], &st_.wy[p], &st_.wz[p]};
-          if (undamped) {
-            for (int e = 0; e < Dim; ++e) *v[e] += F[e] / m * dt, *x[e] += *v[e] * dt;
-            for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e) *w[e] += T[e] / I * dt;
-          } else {
-            const double ct = (absolute ? beta / m : beta) * 0.5 * dt;
-            const double cr = (absolute ? beta / I : beta) * 0.5 * dt;
-            for (int e = 0; e < Dim; ++e) {
-              *v[e] = (*v[e] * (1.0 - ct) + F[e] / m * dt) / (1.0 + ct);
-              *x[e] += *v[e] * dt;
-            }
-            for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e)
-              *w[e] = (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
-          }
-          const bool fin = Dim == 3 ? std::isfinite(*v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2])
-                                    : std::isfinite(*v[0] + *v[1] + *w[2]) &&
-                                          (!check_inert || std::isfinite(*v[2] + *w[0] + *w[1]));
-          if (!fin) bad = std::min(bad, p);
-          scan_cell(SG, p, *x[0], *x[1], Dim == 3 ? *x[2] : 0.0, sd2, sbad, schanged);
-        }
+      const long bf = gather_block(b, e);
+#pragma omp critical(granaria_gather)
+      bad_force = std::min(bad_force, bf);
+#pragma omp barrier
+      if (bad_force == n) {  // every thread sees the same bad_force
+        // Pass 2: integrate and scan.
+        IntegrateAcc A{n, n, 0, 0.0};
+        integrate_block(b, e, SG, check_inert, A);
+#pragma omp critical(granaria_integrate)
+        bad = std::min(bad, A.bad), sbad = std::min(sbad, A.sbad), schanged |= A.changed,
+        sd2 = std::max(sd2, A.d2);
       }
     }
     if (bad_force == n && bad == n) scan_ = {true, schanged, sbad, sd2}, planar_clean_ = true;
@@ -1157,6 +1060,78 @@ class SimulationT final : public Simulation {
       throw RunError(msg);
     }
     if (bad < n) throw RunError(non_finite_message(bad));
+  }
+
+  // Pass 1 on the store indices [b, e): each particle's force and torque. Returns the first
+  // one that is not finite, else the store size. Restrict pointers local to this function
+  // (an OpenMP region's shared ones lose it): the double stores could otherwise alias anything
+  // the loop reads through this.
+  long gather_block(long b, long e) {
+    const long n = static_cast<long>(st_.size());
+    const uint32_t* __restrict gs = sl_.g_start.data();
+    const uint32_t* __restrict gl = sl_.g_list.data();
+    const SlotForce* __restrict sfc = sl_.fc.data();
+    const int tn = touch_team_;
+    const uint8_t* __restrict touch0 = row_touch_[0].data();
+    const uint8_t* __restrict touch1 = row_touch_[tn > 1 ? 1 : 0].data();
+    const double* __restrict mass = st_.mass.data();
+    const double* __restrict radius = st_.radius.data();
+    const uint32_t* __restrict row_of = row_of_.data();
+    const uint32_t* __restrict wstart = wc_.start.data();
+    const double* __restrict wf[3] = {wc_.f[0].data(), wc_.f[1].data(), wc_.f[2].data()};
+    const double* __restrict wcp[3] = {wc_.c[0].data(), wc_.c[1].data(), wc_.c[2].data()};
+    double* __restrict fo[3] = {st_.fx.data(), st_.fy.data(), st_.fz.data()};
+    double* __restrict to[3] = {st_.tx.data(), st_.ty.data(), st_.tz.data()};
+    const double g[3] = {spec_.gravity[0], spec_.gravity[1], spec_.gravity[2]};
+    long bad = n;
+    for (long p = b; p < e; ++p) {
+      const double m = mass[p], r = radius[p];
+      // Quasi-2D: forces lie in the plane and torques along z, so only those are summed
+      // (F[2] and T[0..1] stay 0).
+      double F[3] = {m * g[0] + 0.0, m * g[1] + 0.0, Dim == 3 ? m * g[2] + 0.0 : 0.0}, T[3] = {0, 0, 0};
+      constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
+      // Pairs in ascending partner id, branch-free: a slot out of range holds f = c = +0,
+      // and adding +-0 changes no sum here (F and T start from m g + 0 and 0, never -0, and a
+      // sum is -0 only if both terms are), so a row without a pair in range skips them all
+      // (half the particles early in the discharge, 98% late). j's side adds -f, negated by
+      // its sign bit (exact).
+      const uint32_t row = row_of[p];
+      bool any = touch0[row] | touch1[row];
+      for (int u = 2; u < tn; ++u) any |= row_touch_[size_t(u)][row] != 0;
+      if (any)
+        for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
+          const uint32_t ent = gl[k];
+          const SlotForce& sf = sfc[ent >> 1];
+          const uint64_t neg = uint64_t(ent & 1) << 63;
+          for (int c = f0; c < f1; ++c)
+            F[c] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[c]) ^ neg);
+          for (int c = t0; c < 3; ++c) T[c] += r * sf.c[c - t0];
+        }
+      for (uint32_t k = wstart[p]; k < wstart[p + 1]; ++k) {
+        for (int c = f0; c < f1; ++c) F[c] += wf[c][k];
+        for (int c = t0; c < 3; ++c) T[c] += r * wcp[c][k];
+      }
+      for (int c = f0; c < f1; ++c) fo[c][p] = F[c];
+      for (int c = t0; c < 3; ++c) to[c][p] = T[c];
+      // In quasi-2D the zero terms would change neither the sum's value nor its finiteness.
+      const double sum = Dim == 3 ? F[0] + F[1] + F[2] + T[0] + T[1] + T[2] : F[0] + F[1] + T[2];
+      if (!std::isfinite(sum)) bad = std::min(bad, p);
+    }
+    return bad;
+  }
+
+  // Pass 2 on the store indices [b, e) (engine/integrate.hpp).
+  void integrate_block(long b, long e, const ScanGrid& SG, bool check_inert, IntegrateAcc& A) {
+    MotionFields M;
+    for (int d = 0; d < 3; ++d) M.f[d] = nullptr, M.t[d] = nullptr;
+    M.mass = st_.mass.data(), M.inertia = st_.inertia.data();
+    M.f[0] = st_.fx.data(), M.f[1] = st_.fy.data(), M.f[2] = st_.fz.data();
+    M.t[0] = st_.tx.data(), M.t[1] = st_.ty.data(), M.t[2] = st_.tz.data();
+    M.v[0] = st_.vx.data(), M.v[1] = st_.vy.data(), M.v[2] = st_.vz.data();
+    M.w[0] = st_.wx.data(), M.w[1] = st_.wy.data(), M.w[2] = st_.wz.data();
+    M.x[0] = st_.x.data(), M.x[1] = st_.y.data(), M.x[2] = st_.z.data();
+    const MotionParams P{dt_, spec_.damping, spec_.damping_kind == DampingKind::Absolute};
+    granaria::integrate_block<Dim>(M, P, SG, b, e, check_inert, A);
   }
 
   void step_once() {

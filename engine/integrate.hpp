@@ -1,0 +1,220 @@
+#pragma once
+// Steps 5+6 of the step loop, per particle: the integration (paper eq. 1-4, central
+// differences as in TRUBAL) and the scan of the new position for the next step's sort (its
+// cell, the domain test, the displacement since the neighbour list was built).
+//   v^{n+1/2} = [v^{n-1/2}(1 - c dt/2) + (F/m) dt] / (1 + c dt/2),  x^{n+1} = x^n + v^{n+1/2} dt,
+//   c = beta (1/s), or beta/m (Absolute); likewise for the spin with T and I.
+// Two forms: one particle at a time, and (quasi-2D, SSE2) two at a time, one per lane. Each
+// lane does the scalar form's IEEE operations in its order (no -ffast-math, no FMA
+// contraction: SSE2 has none), so both give the same bits (test_integrate.cpp).
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+namespace granaria {
+
+// The cell coordinate along one axis; v == hi falls in the last cell.
+inline long cell_coord(double v, double lo, double inv, long nc) {
+  return std::min<long>(static_cast<long>((v - lo) * inv), nc - 1);
+}
+
+// The grid and arrays of the sort's scan. track: fold the displacement since the list build
+// (x0/y0/z0 by row, row_of by store index) into d2max; compare: note whether cell[p] differs
+// from old[p].
+struct ScanGrid {
+  double lo[3], hi[3], inv[3];
+  long nc[3];
+  bool track, compare;
+  const uint32_t* row_of;
+  const double *x0, *y0, *z0;
+  const uint32_t* old;
+  uint32_t* cell;
+};
+
+// The scan of one particle: d2max (if track), the domain test (outside or not finite: bad =
+// min(bad, p), cell 0), its cell into cell[p], changed |= cell differs (if compare).
+template <int Dim>
+inline void scan_cell(const ScanGrid& G, long p, double x, double y, double z, double& d2max,
+                      long& bad, int& changed) {
+  if (G.track) {
+    const uint32_t a = G.row_of[p];
+    const double dx = x - G.x0[a], dy = y - G.y0[a];
+    double d2 = dx * dx + dy * dy;
+    if constexpr (Dim == 3) {
+      const double dz = z - G.z0[a];
+      d2 += dz * dz;
+    }
+    d2max = std::max(d2max, d2);
+  }
+  bool in = (x >= G.lo[0]) & (x <= G.hi[0]) & (y >= G.lo[1]) & (y <= G.hi[1]);  // false for NaN
+  if constexpr (Dim == 3) in = in & (z >= G.lo[2]) & (z <= G.hi[2]);
+  if (!in) {
+    bad = std::min(bad, p);
+    G.cell[p] = 0;
+    return;
+  }
+  auto coord = [&G](double v, int d) { return cell_coord(v, G.lo[d], G.inv[d], G.nc[d]); };
+  long c = coord(x, 0) + G.nc[0] * coord(y, 1);
+  if constexpr (Dim == 3) c += G.nc[0] * G.nc[1] * coord(z, 2);
+  G.cell[p] = static_cast<uint32_t>(c);
+  if (G.compare) changed |= int(G.old[p] != uint32_t(c));
+}
+
+// The store's fields the integration reads (mass, inertia, f, t) and writes (v, w, x).
+// Quasi-2D uses f[0..1], t[2], v[0..1], w[2], x[0..1]; v[2], w[0..1] only with check_inert.
+struct MotionFields {
+  const double *mass, *inertia;
+  const double *f[3], *t[3];
+  double *v[3], *w[3], *x[3];
+};
+struct MotionParams {
+  double dt, beta;  // beta: the damping (paper eq. 1-2); 0: undamped
+  bool absolute;    // c = beta / m (and beta / I), else c = beta
+};
+struct IntegrateAcc {
+  long bad, sbad;  // first particle with a non-finite v or w / outside the domain
+  int changed;     // a cell changed
+  double d2;       // largest squared displacement since the list build
+};
+
+// One particle. check_inert (quasi-2D, after particles_mut): v_z, w_x, w_y, not integrated,
+// are checked for finiteness too.
+template <int Dim>
+inline void integrate_one(const MotionFields& M, const MotionParams& P, const ScanGrid& G, long p,
+                          bool check_inert, IntegrateAcc& A) {
+  const double m = M.mass[p], I = M.inertia[p], dt = P.dt, beta = P.beta;
+  const double F[3] = {M.f[0][p], M.f[1][p], Dim == 3 ? M.f[2][p] : 0.0};
+  const double T[3] = {Dim == 3 ? M.t[0][p] : 0.0, Dim == 3 ? M.t[1][p] : 0.0, M.t[2][p]};
+  double* v[3] = {&M.v[0][p], &M.v[1][p], Dim == 3 || check_inert ? &M.v[2][p] : nullptr};
+  double* w[3] = {Dim == 3 || check_inert ? &M.w[0][p] : nullptr,
+                  Dim == 3 || check_inert ? &M.w[1][p] : nullptr, &M.w[2][p]};
+  double* x[3] = {&M.x[0][p], &M.x[1][p], Dim == 3 ? &M.x[2][p] : nullptr};
+  // beta = 0: c = 0, and v (1 - 0) and / (1 + 0) are exact, so the short form gives the same
+  // bits without two divisions.
+  if (beta == 0.0) {
+    for (int e = 0; e < Dim; ++e) *v[e] += F[e] / m * dt, *x[e] += *v[e] * dt;
+    for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e) *w[e] += T[e] / I * dt;
+  } else {
+    const double ct = (P.absolute ? beta / m : beta) * 0.5 * dt;
+    const double cr = (P.absolute ? beta / I : beta) * 0.5 * dt;
+    for (int e = 0; e < Dim; ++e) {
+      *v[e] = (*v[e] * (1.0 - ct) + F[e] / m * dt) / (1.0 + ct);
+      *x[e] += *v[e] * dt;
+    }
+    for (int e = (Dim == 2 ? 2 : 0); e < 3; ++e)
+      *w[e] = (*w[e] * (1.0 - cr) + T[e] / I * dt) / (1.0 + cr);
+  }
+  const bool fin = Dim == 3 ? std::isfinite(*v[0] + *v[1] + *v[2] + *w[0] + *w[1] + *w[2])
+                            : std::isfinite(*v[0] + *v[1] + *w[2]) &&
+                                  (!check_inert || std::isfinite(*v[2] + *w[0] + *w[1]));
+  if (!fin) A.bad = std::min(A.bad, p);
+  scan_cell<Dim>(G, p, *x[0], *x[1], Dim == 3 ? *x[2] : 0.0, A.d2, A.sbad, A.changed);
+}
+
+#if defined(__SSE2__)
+// Quasi-2D, the particles [b, e) two at a time; returns the first index left for the scalar
+// form (the last one when e - b is odd). A pair with a lane outside the domain or not finite
+// is rescanned by scan_cell, lane by lane (max and min are idempotent).
+inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, const ScanGrid& G,
+                               long b, long e, IntegrateAcc& A) {
+  const double* __restrict mass = M.mass;
+  const double* __restrict inertia = M.inertia;
+  const double* __restrict fx = M.f[0];
+  const double* __restrict fy = M.f[1];
+  const double* __restrict tz = M.t[2];
+  double* __restrict vx = M.v[0];
+  double* __restrict vy = M.v[1];
+  double* __restrict wz = M.w[2];
+  double* __restrict px = M.x[0];
+  double* __restrict py = M.x[1];
+  const uint32_t* __restrict row_of = G.row_of;
+  const double* __restrict x0 = G.x0;
+  const double* __restrict y0 = G.y0;
+  const uint32_t* __restrict old = G.old;
+  uint32_t* __restrict cell = G.cell;
+  const bool track = G.track, compare = G.compare;
+  const bool undamped = P.beta == 0.0, absolute = P.absolute;
+  const __m128d dt = _mm_set1_pd(P.dt), beta = _mm_set1_pd(P.beta);
+  const __m128d half = _mm_set1_pd(0.5), one = _mm_set1_pd(1.0);
+  const __m128d lo0 = _mm_set1_pd(G.lo[0]), hi0 = _mm_set1_pd(G.hi[0]);
+  const __m128d lo1 = _mm_set1_pd(G.lo[1]), hi1 = _mm_set1_pd(G.hi[1]);
+  const __m128d inv0 = _mm_set1_pd(G.inv[0]), inv1 = _mm_set1_pd(G.inv[1]);
+  // cell_coord: min(long(u), nc - 1) = long(min(u, nc - 1)) for u >= 0 (nc - 1 is an integer,
+  // truncation is monotone). Below 2e8 cells (setup_grid), 32-bit lanes and doubles hold every
+  // coordinate and cell number exactly.
+  const __m128d last0 = _mm_set1_pd(double(G.nc[0] - 1)), last1 = _mm_set1_pd(double(G.nc[1] - 1));
+  const __m128d nc0 = _mm_set1_pd(double(G.nc[0]));
+  const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+  const __m128d inf = _mm_set1_pd(std::numeric_limits<double>::infinity());
+  __m128d d2 = _mm_set1_pd(A.d2);
+  __m128i diff = _mm_setzero_si128();
+  long p = b;
+  for (; p + 1 < e; p += 2) {
+    const __m128d m = _mm_loadu_pd(mass + p), I = _mm_loadu_pd(inertia + p);
+    __m128d v0 = _mm_loadu_pd(vx + p), v1 = _mm_loadu_pd(vy + p), w = _mm_loadu_pd(wz + p);
+    const __m128d a0 = _mm_mul_pd(_mm_div_pd(_mm_loadu_pd(fx + p), m), dt);  // F / m * dt
+    const __m128d a1 = _mm_mul_pd(_mm_div_pd(_mm_loadu_pd(fy + p), m), dt);
+    const __m128d aw = _mm_mul_pd(_mm_div_pd(_mm_loadu_pd(tz + p), I), dt);  // T / I * dt
+    if (undamped) {
+      v0 = _mm_add_pd(v0, a0), v1 = _mm_add_pd(v1, a1), w = _mm_add_pd(w, aw);
+    } else {
+      const __m128d ct = _mm_mul_pd(_mm_mul_pd(absolute ? _mm_div_pd(beta, m) : beta, half), dt);
+      const __m128d cr = _mm_mul_pd(_mm_mul_pd(absolute ? _mm_div_pd(beta, I) : beta, half), dt);
+      const __m128d ctm = _mm_sub_pd(one, ct), ctp = _mm_add_pd(one, ct);
+      v0 = _mm_div_pd(_mm_add_pd(_mm_mul_pd(v0, ctm), a0), ctp);
+      v1 = _mm_div_pd(_mm_add_pd(_mm_mul_pd(v1, ctm), a1), ctp);
+      w = _mm_div_pd(_mm_add_pd(_mm_mul_pd(w, _mm_sub_pd(one, cr)), aw), _mm_add_pd(one, cr));
+    }
+    const __m128d x = _mm_add_pd(_mm_loadu_pd(px + p), _mm_mul_pd(v0, dt));
+    const __m128d y = _mm_add_pd(_mm_loadu_pd(py + p), _mm_mul_pd(v1, dt));
+    _mm_storeu_pd(vx + p, v0), _mm_storeu_pd(vy + p, v1), _mm_storeu_pd(wz + p, w);
+    _mm_storeu_pd(px + p, x), _mm_storeu_pd(py + p, y);
+    // isfinite(v_x + v_y + w_z): |s| < inf is false for inf and NaN
+    const __m128d s = _mm_add_pd(_mm_add_pd(v0, v1), w);
+    const int fin = _mm_movemask_pd(_mm_cmplt_pd(_mm_and_pd(s, abs_mask), inf));
+    if (fin != 3) A.bad = std::min(A.bad, (fin & 1) ? p + 1 : p);
+    if (track) {  // std::max(acc, d2) keeps acc for a NaN d2; so does maxpd(d2, acc)
+      const uint32_t r0 = row_of[p], r1 = row_of[p + 1];
+      const __m128d dx = _mm_sub_pd(x, _mm_set_pd(x0[r1], x0[r0]));
+      const __m128d dy = _mm_sub_pd(y, _mm_set_pd(y0[r1], y0[r0]));
+      d2 = _mm_max_pd(_mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)), d2);
+    }
+    const __m128d in = _mm_and_pd(_mm_and_pd(_mm_cmpge_pd(x, lo0), _mm_cmple_pd(x, hi0)),
+                                  _mm_and_pd(_mm_cmpge_pd(y, lo1), _mm_cmple_pd(y, hi1)));
+    if (_mm_movemask_pd(in) != 3) {  // NaN compares false
+      double d2s = 0;
+      scan_cell<2>(G, p, px[p], py[p], 0.0, d2s, A.sbad, A.changed);
+      scan_cell<2>(G, p + 1, px[p + 1], py[p + 1], 0.0, d2s, A.sbad, A.changed);
+      continue;
+    }
+    const __m128d ux = _mm_min_pd(_mm_mul_pd(_mm_sub_pd(x, lo0), inv0), last0);
+    const __m128d uy = _mm_min_pd(_mm_mul_pd(_mm_sub_pd(y, lo1), inv1), last1);
+    const __m128d cx = _mm_cvtepi32_pd(_mm_cvttpd_epi32(ux)), cy = _mm_cvtepi32_pd(_mm_cvttpd_epi32(uy));
+    const __m128i c = _mm_cvttpd_epi32(_mm_add_pd(cx, _mm_mul_pd(nc0, cy)));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(cell + p), c);
+    if (compare)
+      diff = _mm_or_si128(diff, _mm_xor_si128(c, _mm_loadl_epi64(reinterpret_cast<const __m128i*>(old + p))));
+  }
+  A.d2 = std::max(A.d2, std::max(_mm_cvtsd_f64(d2), _mm_cvtsd_f64(_mm_unpackhi_pd(d2, d2))));
+  if (_mm_movemask_epi8(_mm_cmpeq_epi32(diff, _mm_setzero_si128())) != 0xffff) A.changed = 1;
+  return p;
+}
+#endif
+
+// The particles [b, e): the two-lane form where it applies, else one at a time.
+template <int Dim>
+inline void integrate_block(const MotionFields& M, const MotionParams& P, const ScanGrid& G,
+                            long b, long e, bool check_inert, IntegrateAcc& A) {
+#if defined(__SSE2__)
+  if constexpr (Dim == 2)
+    if (!check_inert) b = integrate_pairs_2d(M, P, G, b, e, A);
+#endif
+  for (long p = b; p < e; ++p) integrate_one<Dim>(M, P, G, p, check_inert, A);
+}
+
+}  // namespace granaria

@@ -1,0 +1,133 @@
+// The integration and sort scan of engine/integrate.hpp: the two-lane quasi-2D form against
+// the one-particle form, bit for bit, over every damping form, odd blocks and the edge cases
+// (the domain's faces, a particle outside, non-finite forces and torques).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include "engine/integrate.hpp"
+
+namespace granaria {
+namespace {
+
+struct State {
+  std::vector<double> mass, inertia, fx, fy, tz, vx, vy, wz, x, y, x0, y0;
+  std::vector<uint32_t> row_of, old, cell;
+  MotionFields fields() {
+    MotionFields M{};
+    M.mass = mass.data(), M.inertia = inertia.data();
+    M.f[0] = fx.data(), M.f[1] = fy.data(), M.t[2] = tz.data();
+    M.v[0] = vx.data(), M.v[1] = vy.data(), M.w[2] = wz.data();
+    M.x[0] = x.data(), M.x[1] = y.data();
+    return M;
+  }
+};
+
+bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+// n particles in the domain [0, 0.2] x [0, 0.5] (a 7 x 17 grid), a quarter at rest, some on its
+// faces, one outside, one with a non-finite force and one with a non-finite torque.
+State make_state(long n, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  State s;
+  auto fill = [&](std::vector<double>& v, double lo, double hi) {
+    v.resize(size_t(n));
+    for (auto& e : v) e = lo + (hi - lo) * u(rng);
+  };
+  fill(s.mass, 1e-4, 3e-3), fill(s.inertia, 1e-10, 1e-8);
+  fill(s.fx, -0.05, 0.05), fill(s.fy, -0.08, 0.02), fill(s.tz, -1e-5, 1e-5);
+  fill(s.vx, -0.5, 0.5), fill(s.vy, -1.5, 0.5), fill(s.wz, -50, 50);
+  fill(s.x, 0.0, 0.2), fill(s.y, 0.0, 0.5);
+  s.x0 = s.x, s.y0 = s.y;
+  // Every fourth at rest: its new velocity is F / m dt alone, so an operation's rounding shows.
+  for (long p = 0; p < n; p += 4) s.vx[size_t(p)] = s.vy[size_t(p)] = s.wz[size_t(p)] = 0;
+  for (size_t k = 0; k < s.x0.size(); ++k) s.x0[k] += 1e-4 * (u(rng) - 0.5), s.y0[k] -= 1e-4 * u(rng);
+  s.row_of.resize(size_t(n));
+  for (long p = 0; p < n; ++p) s.row_of[size_t(p)] = uint32_t((p * 41) % n);  // a permutation (41 is prime to n)
+  s.old.resize(size_t(n));
+  for (auto& c : s.old) c = uint32_t(u(rng) * 7 * 17);
+  s.cell.assign(size_t(n), 12345u);
+  // Faces (a particle at rest there stays on them): x == hi and y == hi fall in the last cell.
+  s.x[5] = 0.2, s.vx[5] = 0, s.fx[5] = 0, s.y[6] = 0.5, s.vy[6] = 0, s.fy[6] = 0;
+  s.x[7] = 0.0, s.vx[7] = 0, s.fx[7] = 0;
+  s.x[10] = -0.01;  // outside
+  s.fy[20] = std::numeric_limits<double>::quiet_NaN();
+  s.tz[31] = std::numeric_limits<double>::infinity();
+  return s;
+}
+
+ScanGrid grid(State& s, bool track, bool compare) {
+  ScanGrid G{};
+  const double lo[3] = {0, 0, 0}, hi[3] = {0.2, 0.5, 0.01};
+  const long nc[3] = {7, 17, 1};
+  for (int d = 0; d < 3; ++d) G.lo[d] = lo[d], G.hi[d] = hi[d], G.nc[d] = nc[d], G.inv[d] = nc[d] / (hi[d] - lo[d]);
+  G.track = track, G.compare = compare;
+  G.row_of = s.row_of.data(), G.x0 = s.x0.data(), G.y0 = s.y0.data(), G.z0 = nullptr;
+  G.old = s.old.data(), G.cell = s.cell.data();
+  return G;
+}
+
+TEST(Integrate, TwoLaneFormMatchesTheScalarFormBitForBit) {
+#if !defined(__SSE2__)
+  GTEST_SKIP() << "no SSE2: the one-particle form is the only form";
+#endif
+  const long n = 259;
+  const MotionParams forms[] = {{1.6446e-7, 0.0, false}, {1.6446e-7, 80.0, false}, {8.2228e-8, 2e-3, true}};
+  int cases = 0;
+  for (const MotionParams& P : forms)
+    for (int flags = 0; flags < 4; ++flags)
+      for (long b : {0L, 3L})
+        for (long e : {n, n - 1, 42L}) {
+          State a = make_state(n, 7u + unsigned(flags)), c = a;
+          const ScanGrid Ga = grid(a, flags & 1, flags & 2), Gc = grid(c, flags & 1, flags & 2);
+          IntegrateAcc Aa{n, n, 0, 0.0}, Ac{n, n, 0, 0.0};
+          integrate_block<2>(a.fields(), P, Ga, b, e, false, Aa);
+          for (long p = b; p < e; ++p) integrate_one<2>(c.fields(), P, Gc, p, false, Ac);
+          SCOPED_TRACE(::testing::Message() << "beta " << P.beta << " absolute " << P.absolute
+                                            << " flags " << flags << " block [" << b << ", " << e << ")");
+          EXPECT_TRUE(same_bits(a.vx, c.vx) && same_bits(a.vy, c.vy) && same_bits(a.wz, c.wz));
+          EXPECT_TRUE(same_bits(a.x, c.x) && same_bits(a.y, c.y));
+          EXPECT_EQ(a.cell, c.cell);
+          EXPECT_EQ(Aa.bad, Ac.bad);
+          EXPECT_EQ(Aa.sbad, Ac.sbad);
+          EXPECT_EQ(Aa.changed, Ac.changed);
+          EXPECT_EQ(std::memcmp(&Aa.d2, &Ac.d2, sizeof(double)), 0) << Aa.d2 << " vs " << Ac.d2;
+          ++cases;
+        }
+  EXPECT_EQ(cases, 3 * 4 * 2 * 3);
+}
+
+// The edge cases the comparison relies on, against the definitions: the first non-finite
+// particle, the first outside the domain, the faces' cells, the largest displacement.
+TEST(Integrate, ScanFindsTheFirstBadParticleAndTheFaceCells) {
+  const long n = 64;
+  State s = make_state(n, 3u);
+  const ScanGrid G = grid(s, true, true);
+  IntegrateAcc A{n, n, 0, 0.0};
+  integrate_block<2>(s.fields(), MotionParams{1e-6, 0.0, false}, G, 0, n, false, A);
+  EXPECT_EQ(A.bad, 20);   // NaN f_y (index 31 has the infinite torque)
+  EXPECT_EQ(A.sbad, 10);  // x < lo (20's NaN position comes later)
+  EXPECT_EQ(s.cell[5], 6u + 7u * uint32_t(s.y[5] * G.inv[1]));  // x == hi: the last column
+  EXPECT_EQ(s.cell[6] / 7u, 16u);                              // y == hi: the last row
+  EXPECT_EQ(s.cell[7] % 7u, 0u);                               // x == lo: the first column
+  EXPECT_EQ(s.cell[10], 0u);
+  EXPECT_EQ(A.changed, 1);
+  double d2 = 0;
+  for (long p = 0; p < n; ++p) {
+    const uint32_t r = s.row_of[size_t(p)];
+    const double dx = s.x[size_t(p)] - s.x0[r], dy = s.y[size_t(p)] - s.y0[r];
+    if (std::isfinite(dx * dx + dy * dy)) d2 = std::max(d2, dx * dx + dy * dy);
+  }
+  EXPECT_EQ(A.d2, d2);
+  EXPECT_GT(A.d2, 0.0);
+}
+
+}  // namespace
+}  // namespace granaria
