@@ -80,6 +80,7 @@ struct IntegrateAcc {
   long bad, sbad;  // first particle with a non-finite v or w / outside the domain
   int changed;     // a cell changed
   double d2;       // largest squared displacement since the list build
+  double lo[3];    // smallest new coordinate per axis (quasi-2D: x, y)
 };
 
 // One particle. check_inert (quasi-2D, after particles_mut): v_z, w_x, w_y, not integrated,
@@ -113,6 +114,7 @@ inline void integrate_one(const MotionFields& M, const MotionParams& P, const Sc
                             : std::isfinite(*v[0] + *v[1] + *w[2]) &&
                                   (!check_inert || std::isfinite(*v[2] + *w[0] + *w[1]));
   if (!fin) A.bad = std::min(A.bad, p);
+  for (int d = 0; d < Dim; ++d) A.lo[d] = std::min(A.lo[d], *x[d]);
   scan_cell<Dim>(G, p, *x[0], *x[1], Dim == 3 ? *x[2] : 0.0, A.d2, A.sbad, A.changed);
 }
 
@@ -151,7 +153,7 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
   const __m128d nc0 = _mm_set1_pd(double(G.nc[0]));
   const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
   const __m128d inf = _mm_set1_pd(std::numeric_limits<double>::infinity());
-  __m128d d2 = _mm_set1_pd(A.d2);
+  __m128d d2 = _mm_set1_pd(A.d2), xlo = _mm_set1_pd(A.lo[0]), ylo = _mm_set1_pd(A.lo[1]);
   __m128i diff = _mm_setzero_si128();
   long p = b;
   for (; p + 1 < e; p += 2) {
@@ -174,6 +176,7 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
     const __m128d y = _mm_add_pd(_mm_loadu_pd(py + p), _mm_mul_pd(v1, dt));
     _mm_storeu_pd(vx + p, v0), _mm_storeu_pd(vy + p, v1), _mm_storeu_pd(wz + p, w);
     _mm_storeu_pd(px + p, x), _mm_storeu_pd(py + p, y);
+    xlo = _mm_min_pd(x, xlo), ylo = _mm_min_pd(y, ylo);
     // isfinite(v_x + v_y + w_z): |s| < inf is false for inf and NaN
     const __m128d s = _mm_add_pd(_mm_add_pd(v0, v1), w);
     const int fin = _mm_movemask_pd(_mm_cmplt_pd(_mm_and_pd(s, abs_mask), inf));
@@ -200,7 +203,10 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
     if (compare)
       diff = _mm_or_si128(diff, _mm_xor_si128(c, _mm_loadl_epi64(reinterpret_cast<const __m128i*>(old + p))));
   }
-  A.d2 = std::max(A.d2, std::max(_mm_cvtsd_f64(d2), _mm_cvtsd_f64(_mm_unpackhi_pd(d2, d2))));
+  auto lane_max = [](__m128d v) { return std::max(_mm_cvtsd_f64(v), _mm_cvtsd_f64(_mm_unpackhi_pd(v, v))); };
+  auto lane_min = [](__m128d v) { return std::min(_mm_cvtsd_f64(v), _mm_cvtsd_f64(_mm_unpackhi_pd(v, v))); };
+  A.d2 = std::max(A.d2, lane_max(d2));
+  A.lo[0] = std::min(A.lo[0], lane_min(xlo)), A.lo[1] = std::min(A.lo[1], lane_min(ylo));
   if (_mm_movemask_epi8(_mm_cmpeq_epi32(diff, _mm_setzero_si128())) != 0xffff) A.changed = 1;
   return p;
 }

@@ -56,6 +56,10 @@ class Simulation {
   virtual void set_clock(uint64_t step, double time) = 0;
   virtual const PhaseTimes& phase_times() const = 0;
   virtual double kinetic_energy() const = 0;
+  // No particle's coordinate along axis (0..2) is below it: the minimum over the store after
+  // the last step's integration (a removal since can only raise the true minimum), or the
+  // minimum now after particles_mut or before the first step; +inf for an empty store.
+  virtual double position_lower_bound(int axis) const = 0;
 };
 
 // Throws InputError on an unsupported law combination (message lists the supported ones),

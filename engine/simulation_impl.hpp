@@ -22,6 +22,7 @@
 #include <limits>
 #include <new>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -97,6 +98,7 @@ class SimulationT final : public Simulation {
   ParticleStore& particles_mut() override {
     cells_valid_ = false;
     planar_clean_ = false;  // the caller may set any field
+    pos_lo_valid_ = false;
     nb_valid_ = false;    // the caller may move, add or reorder particles
     prev_valid_ = false;  // the caller may reorder: find last step's contacts by id
     energy_window_.clear();  // the caller may change the energy
@@ -149,6 +151,16 @@ class SimulationT final : public Simulation {
       if (keep[k]) prev_index_[w++] = prev_index_[k];
     prev_index_.resize(w);
     cells_valid_ = false;
+  }
+
+  double position_lower_bound(int axis) const override {
+    if (axis < 0 || axis > 2) throw std::out_of_range("position_lower_bound: axis " + std::to_string(axis));
+    // Quasi-2D: z is not integrated, so its bound is the minimum now.
+    if (pos_lo_valid_ && axis < Dim) return pos_lo_[axis];
+    const std::vector<double>& c = axis == 0 ? st_.x : axis == 1 ? st_.y : st_.z;
+    double m = std::numeric_limits<double>::infinity();
+    for (double v : c) m = std::min(m, v);
+    return m;
   }
 
   double kinetic_energy() const override {
@@ -1029,6 +1041,8 @@ class SimulationT final : public Simulation {
     long sbad = n;
     int schanged = 0;
     double sd2 = 0;
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    double lo[3] = {inf, inf, inf};  // the new positions' minimum per axis
 #pragma omp parallel
     {
       // Each thread the same contiguous block of particles in both passes (whole pairs, for
@@ -1044,14 +1058,21 @@ class SimulationT final : public Simulation {
 #pragma omp barrier
       if (bad_force == n) {  // every thread sees the same bad_force
         // Pass 2: integrate and scan.
-        IntegrateAcc A{n, n, 0, 0.0};
+        IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
         integrate_block(b, e, SG, check_inert, A);
 #pragma omp critical(granaria_integrate)
-        bad = std::min(bad, A.bad), sbad = std::min(sbad, A.sbad), schanged |= A.changed,
-        sd2 = std::max(sd2, A.d2);
+        {
+          bad = std::min(bad, A.bad), sbad = std::min(sbad, A.sbad), schanged |= A.changed;
+          sd2 = std::max(sd2, A.d2);
+          for (int d = 0; d < 3; ++d) lo[d] = std::min(lo[d], A.lo[d]);
+        }
       }
     }
-    if (bad_force == n && bad == n) scan_ = {true, schanged, sbad, sd2}, planar_clean_ = true;
+    if (bad_force == n && bad == n) {
+      scan_ = {true, schanged, sbad, sd2}, planar_clean_ = true;
+      for (int d = 0; d < 3; ++d) pos_lo_[d] = lo[d];
+      pos_lo_valid_ = true;
+    }
     if (bad_force < n) {
       const std::string msg = non_finite_message(bad_force);
       // The failed step's forces are not kept: no output may hold a non-finite value.
@@ -1239,6 +1260,8 @@ class SimulationT final : public Simulation {
   bool nb_valid_ = false, cur_valid_ = false;
   bool slot_cur_valid_ = false;          // the slots' ci, cj are cur_ of their rows
   bool planar_clean_ = false;            // quasi-2D: f_z, t_x, t_y zero, v_z, w_x, w_y finite
+  double pos_lo_[3] = {0, 0, 0};         // position_lower_bound, per axis (the first Dim)
+  bool pos_lo_valid_ = false;            // since the last integration (not after particles_mut)
   struct Scan {  // the sort's scan (scan_cell) of the positions now, done by the integration
     bool valid = false;
     int changed = 0;

@@ -247,8 +247,10 @@ class DischargeRecorder final : public Recorder {
     const ParticleStore& P = sim.particles();  // read only: particles_mut() would drop the
                                                // engine's store link and cell cache every step
     const double ycut = G_.floor_y - D_.removal_distance_m;
+    // Every step: the engine's bound (from its integration) spares a scan of the store.
     bool any = false;
-    for (size_t k = 0; k < P.size() && !any; ++k) any = P.y[k] < ycut;
+    if (sim.position_lower_bound(1) < ycut)
+      for (size_t k = 0; k < P.size() && !any; ++k) any = P.y[k] < ycut;
     if (any) {
       std::vector<char> keep(P.size(), 1);
       for (size_t k = 0; k < P.size(); ++k) {

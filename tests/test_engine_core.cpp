@@ -7,6 +7,7 @@
 #include <cmath>
 #include <random>
 #include <set>
+#include <stdexcept>
 
 #include "engine/errors.hpp"
 #include "engine/history_map.hpp"
@@ -231,6 +232,37 @@ TEST(Determinism, ParticleMovedOutOfTheDomainBetweenStepsIsReported) {
   }
   EXPECT_EQ(sim->particles().x, before.x);
   EXPECT_EQ(sim->step(), 200u);
+}
+
+// position_lower_bound: the exact minimum after a step (2D and 3D, every axis), still a bound
+// after a removal, and the minimum now after particles_mut.
+TEST(Determinism, PositionLowerBoundIsTheMinimumAfterAStep) {
+  for (int dim : {2, 3}) {
+    auto sim = make_simulation(moving_box(dim));
+    auto minimum = [&](int axis) {
+      const ParticleStore& P = sim->particles();
+      const std::vector<double>& c = axis == 0 ? P.x : axis == 1 ? P.y : P.z;
+      return *std::min_element(c.begin(), c.end());
+    };
+    EXPECT_EQ(sim->position_lower_bound(1), minimum(1));  // before the first step
+    sim->run(150, {});
+    for (int axis = 0; axis < 3; ++axis) EXPECT_EQ(sim->position_lower_bound(axis), minimum(axis)) << dim << axis;
+    const ParticleStore& P = sim->particles();
+    std::vector<char> keep(P.size(), 1);
+    keep[size_t(std::min_element(P.y.begin(), P.y.end()) - P.y.begin())] = 0;
+    const double before = sim->position_lower_bound(1);
+    sim->remove_particles(keep);
+    EXPECT_EQ(sim->position_lower_bound(1), before);
+    EXPECT_LT(sim->position_lower_bound(1), minimum(1));
+    {
+      ParticleStore& Q = sim->particles_mut();  // the lowest one 1 nm lower
+      *std::min_element(Q.y.begin(), Q.y.end()) -= 1e-9;
+    }
+    EXPECT_EQ(sim->position_lower_bound(1), minimum(1));
+    sim->run(1, {});
+    EXPECT_EQ(sim->position_lower_bound(1), minimum(1));
+    EXPECT_THROW(sim->position_lower_bound(3), std::out_of_range);
+  }
 }
 
 // Quasi-2D integrates x, y, v_x, v_y and w_z only; out-of-plane values a caller sets (a

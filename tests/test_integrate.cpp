@@ -57,7 +57,7 @@ State make_state(long n, unsigned seed) {
   // Faces (a particle at rest there stays on them): x == hi and y == hi fall in the last cell.
   s.x[5] = 0.2, s.vx[5] = 0, s.fx[5] = 0, s.y[6] = 0.5, s.vy[6] = 0, s.fy[6] = 0;
   s.x[7] = 0.0, s.vx[7] = 0, s.fx[7] = 0;
-  s.x[10] = -0.01;  // outside
+  s.x[10] = -0.01, s.vx[10] = 0, s.fx[10] = 0;  // outside, at rest
   s.fy[20] = std::numeric_limits<double>::quiet_NaN();
   s.tz[31] = std::numeric_limits<double>::infinity();
   return s;
@@ -87,7 +87,8 @@ TEST(Integrate, TwoLaneFormMatchesTheScalarFormBitForBit) {
         for (long e : {n, n - 1, 42L}) {
           State a = make_state(n, 7u + unsigned(flags)), c = a;
           const ScanGrid Ga = grid(a, flags & 1, flags & 2), Gc = grid(c, flags & 1, flags & 2);
-          IntegrateAcc Aa{n, n, 0, 0.0}, Ac{n, n, 0, 0.0};
+          constexpr double inf = std::numeric_limits<double>::infinity();
+          IntegrateAcc Aa{n, n, 0, 0.0, {inf, inf, inf}}, Ac = Aa;
           integrate_block<2>(a.fields(), P, Ga, b, e, false, Aa);
           for (long p = b; p < e; ++p) integrate_one<2>(c.fields(), P, Gc, p, false, Ac);
           SCOPED_TRACE(::testing::Message() << "beta " << P.beta << " absolute " << P.absolute
@@ -99,18 +100,22 @@ TEST(Integrate, TwoLaneFormMatchesTheScalarFormBitForBit) {
           EXPECT_EQ(Aa.sbad, Ac.sbad);
           EXPECT_EQ(Aa.changed, Ac.changed);
           EXPECT_EQ(std::memcmp(&Aa.d2, &Ac.d2, sizeof(double)), 0) << Aa.d2 << " vs " << Ac.d2;
+          EXPECT_EQ(Aa.lo[0], Ac.lo[0]);
+          EXPECT_EQ(Aa.lo[1], Ac.lo[1]);
           ++cases;
         }
   EXPECT_EQ(cases, 3 * 4 * 2 * 3);
 }
 
 // The edge cases the comparison relies on, against the definitions: the first non-finite
-// particle, the first outside the domain, the faces' cells, the largest displacement.
+// particle, the first outside the domain, the faces' cells, the largest displacement, the
+// smallest coordinates.
 TEST(Integrate, ScanFindsTheFirstBadParticleAndTheFaceCells) {
   const long n = 64;
   State s = make_state(n, 3u);
   const ScanGrid G = grid(s, true, true);
-  IntegrateAcc A{n, n, 0, 0.0};
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
   integrate_block<2>(s.fields(), MotionParams{1e-6, 0.0, false}, G, 0, n, false, A);
   EXPECT_EQ(A.bad, 20);   // NaN f_y (index 31 has the infinite torque)
   EXPECT_EQ(A.sbad, 10);  // x < lo (20's NaN position comes later)
@@ -127,6 +132,11 @@ TEST(Integrate, ScanFindsTheFirstBadParticleAndTheFaceCells) {
   }
   EXPECT_EQ(A.d2, d2);
   EXPECT_GT(A.d2, 0.0);
+  double ylo = inf;  // NaN (particle 20) is not a minimum
+  for (double y : s.y)
+    if (y < ylo) ylo = y;
+  EXPECT_EQ(A.lo[1], ylo);
+  EXPECT_EQ(A.lo[0], -0.01);  // particle 10, outside
 }
 
 }  // namespace
