@@ -39,7 +39,7 @@ struct ContactLaw {
   }
 
   // Force on i; resets the history when the contact is not active.
-  static ContactForce compute(const Params& p, const ContactGeom& g, History& h) {
+  [[gnu::always_inline]] static ContactForce compute(const Params& p, const ContactGeom& g, History& h) {
     ContactForce out;
     const NormalResult nr = Normal::compute(p.normal, g, h.normal);
     if (!nr.active) {

@@ -101,7 +101,7 @@ struct JkrNormal {
     return x * x;
   }
 
-  static NormalResult compute(const Params& p, const ContactGeom& g, History& h) {
+  [[gnu::always_inline]] static NormalResult compute(const Params& p, const ContactGeom& g, History& h) {
     NormalResult r;
     const double alpha = g.overlap;
     if (!(p.gamma > 0.0)) {  // no surface energy: plain Hertz

@@ -122,7 +122,7 @@ inline Vec3 noslip_spring_step(const Vec3& T, double Gstar, double a, double a_p
 // the end of one step and the start of the next). Updates branch, turning points, Masing
 // transitions and h.theta; returns theta at the step's end (1 on guard steps) and in kt the
 // step's mean stiffness 8 G* a, which the caller applies to the part of ddelta normal to e.
-inline double md_axis_step(double L, double kt1, double kt_prev, double mdN, double dN,
+[[gnu::always_inline]] inline double md_axis_step(double L, double kt1, double kt_prev, double mdN, double dN,
                            double dd_norm, double dde, double kt_onset, bool carry, double& Te,
                            double& kt, MdState& h) {
   const double s = h.sign;
