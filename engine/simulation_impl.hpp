@@ -489,7 +489,7 @@ class SimulationT final : public Simulation {
     for (double r : st_.radius) rmax = std::max(rmax, r);
     const double reach = rmax + range_ + 1e-12;
     cell_walls_start_.assign(nc + 1, 0);
-    cell_walls_.clear();
+    cell_walls_.clear(), wall_cells_.clear();
     const long nx = ncell_[0], ny = ncell_[1];
     for (size_t c = 0; c < nc; ++c) {
       const long idx[3] = {long(c) % nx, (long(c) / nx) % ny, long(c) / (nx * ny)};
@@ -503,6 +503,7 @@ class SimulationT final : public Simulation {
       for (size_t w = 0; w < nw; ++w)
         if (wall_reaches_box(spec_.walls[w], blo, bhi, reach)) cell_walls_.push_back(uint32_t(w));
       cell_walls_start_[c + 1] = uint32_t(cell_walls_.size());
+      if (cell_walls_start_[c + 1] > cell_walls_start_[c]) wall_cells_.push_back(uint32_t(c));
     }
   }
 
@@ -550,18 +551,30 @@ class SimulationT final : public Simulation {
       std::vector<uint32_t> wp, wq;
       wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
       wp.clear(), wq.clear();
-      for (long p = b; p < e; ++p) {
-        const uint32_t c = cell_[p];
-        uint32_t wcnt = 0;
-        for (uint32_t s = cell_walls_start_[c]; s < cell_walls_start_[c + 1]; ++s) {
-          const uint32_t w = cell_walls_[s];
-          if (!wall_on_[w]) continue;
-          double ov;
-          Vec3 nrm;
-          wall_geometry(p, spec_.walls[w], ov, nrm);
-          if (ov > -range) wp.push_back(uint32_t(p)), wq.push_back(w), ++wcnt;
+      // Only the cells within a wall's reach hold candidates, and the store is in cell order
+      // (cell c's particles are [cell_start_[c], cell_start_[c + 1])): walking those cells in
+      // ascending order visits their particles in ascending store index, as a walk of every
+      // particle would, and the others get no wall contact.
+      std::fill(wc_.start.begin() + b + 1, wc_.start.begin() + e + 1, 0u);
+      // This thread's block [b, e): from the first wall cell ending after b to the first
+      // starting at or after e (cell_start_ ascends with c).
+      auto wc = std::partition_point(wall_cells_.begin(), wall_cells_.end(),
+                                     [&](uint32_t c) { return long(cell_start_[c + 1]) <= b; });
+      for (; wc != wall_cells_.end() && long(cell_start_[*wc]) < e; ++wc) {
+        const uint32_t c = *wc;
+        const long p0 = std::max<long>(cell_start_[c], b), p1 = std::min<long>(cell_start_[c + 1], e);
+        for (long p = p0; p < p1; ++p) {
+          uint32_t wcnt = 0;
+          for (uint32_t s = cell_walls_start_[c]; s < cell_walls_start_[c + 1]; ++s) {
+            const uint32_t w = cell_walls_[s];
+            if (!wall_on_[w]) continue;
+            double ov;
+            Vec3 nrm;
+            wall_geometry(p, spec_.walls[w], ov, nrm);
+            if (ov > -range) wp.push_back(uint32_t(p)), wq.push_back(w), ++wcnt;
+          }
+          wc_.start[p + 1] = wcnt;
         }
-        wc_.start[p + 1] = wcnt;
       }
       wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
 #pragma omp barrier
@@ -1272,6 +1285,7 @@ class SimulationT final : public Simulation {
   std::vector<uint32_t> cell_hist_;      // sort: per thread block, per cell (counts, then slots)
   std::vector<char> unsorted_;           // sort: per thread block, out of cell order
   std::vector<uint32_t> cell_walls_start_, cell_walls_;  // per cell: walls within reach
+  std::vector<uint32_t> wall_cells_;     // the cells with a wall within reach, ascending
   std::vector<size_t> off_w_;
   // prev_index_[p]: the store index particle p had when last step's wall contacts were listed
   // (-1: not present). Composed through sorts and removals; lets the wall history look in
