@@ -13,6 +13,9 @@
 // sees only its own history and geometry, and each particle sums its forces in an order fixed
 // by ids. No floating-point atomics.
 #include <omp.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <algorithm>
 #include <atomic>
@@ -1132,15 +1135,29 @@ class SimulationT final : public Simulation {
       const uint32_t row = row_of[p];
       bool any = touch0[row] | touch1[row];
       for (int u = 2; u < tn; ++u) any |= row_touch_[size_t(u)][row] != 0;
-      if (any)
-        for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
-          const uint32_t ent = gl[k];
-          const SlotForce& sf = sfc[ent >> 1];
-          const uint64_t neg = uint64_t(ent & 1) << 63;
-          for (int c = f0; c < f1; ++c)
-            F[c] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[c]) ^ neg);
-          for (int c = t0; c < 3; ++c) T[c] += r * sf.c[c - t0];
-        }
+      if (any) {
+#if defined(__SSE2__)
+        if constexpr (Dim == 2) {  // (f_x, f_y) in the two lanes: the same two sums
+          const __m128d sign[2] = {_mm_setzero_pd(), _mm_set1_pd(-0.0)};
+          __m128d Fv = _mm_set_pd(F[1], F[0]);
+          for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
+            const uint32_t ent = gl[k];
+            const SlotForce& sf = sfc[ent >> 1];
+            Fv = _mm_add_pd(Fv, _mm_xor_pd(_mm_loadu_pd(sf.f), sign[ent & 1]));
+            T[2] += r * sf.c[0];
+          }
+          F[0] = _mm_cvtsd_f64(Fv), F[1] = _mm_cvtsd_f64(_mm_unpackhi_pd(Fv, Fv));
+        } else
+#endif
+          for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
+            const uint32_t ent = gl[k];
+            const SlotForce& sf = sfc[ent >> 1];
+            const uint64_t neg = uint64_t(ent & 1) << 63;
+            for (int c = f0; c < f1; ++c)
+              F[c] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[c]) ^ neg);
+            for (int c = t0; c < 3; ++c) T[c] += r * sf.c[c - t0];
+          }
+      }
       for (uint32_t k = wstart[p]; k < wstart[p + 1]; ++k) {
         for (int c = f0; c < f1; ++c) F[c] += wf[c][k];
         for (int c = t0; c < 3; ++c) T[c] += r * wcp[c][k];
