@@ -1121,7 +1121,33 @@ class SimulationT final : public Simulation {
     double* __restrict to[3] = {st_.tx.data(), st_.ty.data(), st_.tz.data()};
     const double g[3] = {spec_.gravity[0], spec_.gravity[1], spec_.gravity[2]};
     long bad = n;
+#if defined(__SSE2__)
+    const __m128d g0 = _mm_set1_pd(g[0]), g1 = _mm_set1_pd(g[1]), zero = _mm_setzero_pd();
+    const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+    const __m128d inf = _mm_set1_pd(std::numeric_limits<double>::infinity());
+#endif
     for (long p = b; p < e; ++p) {
+#if defined(__SSE2__)
+      // Quasi-2D: two particles without a contact (no pair in range, no wall: most of them
+      // late in the discharge) in two lanes, F = m g + 0 and T = +0 as below.
+      if constexpr (Dim == 2) {
+        if (p + 1 < e) {
+          const uint32_t r0 = row_of[p], r1 = row_of[p + 1];
+          bool busy = (touch0[r0] | touch1[r0] | touch0[r1] | touch1[r1]) != 0;
+          for (int u = 2; u < tn; ++u) busy |= (row_touch_[size_t(u)][r0] | row_touch_[size_t(u)][r1]) != 0;
+          if (!busy && wstart[p] == wstart[p + 2]) {
+            const __m128d m = _mm_loadu_pd(mass + p);
+            const __m128d fx = _mm_add_pd(_mm_mul_pd(m, g0), zero), fy = _mm_add_pd(_mm_mul_pd(m, g1), zero);
+            _mm_storeu_pd(fo[0] + p, fx), _mm_storeu_pd(fo[1] + p, fy), _mm_storeu_pd(to[2] + p, zero);
+            const __m128d sum = _mm_add_pd(_mm_add_pd(fx, fy), zero);
+            const int fin = _mm_movemask_pd(_mm_cmplt_pd(_mm_and_pd(sum, abs_mask), inf));
+            if (fin != 3) bad = std::min(bad, (fin & 1) ? p + 1 : p);
+            ++p;  // and the loop's ++p
+            continue;
+          }
+        }
+      }
+#endif
       const double m = mass[p], r = radius[p];
       // Quasi-2D: forces lie in the plane and torques along z, so only those are summed
       // (F[2] and T[0..1] stay 0).
