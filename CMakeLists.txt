@@ -9,6 +9,10 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 # Release = -O3, no fast-math (no value-unsafe FP reordering): results must stay bit-reproducible.
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+# No FMA contraction either (GCC contracts a * b + c by default in C++ when the target has
+# FMA, e.g. -march=native): the two-lane and scalar integrations (engine/integrate.hpp) and
+# every build must round each product. The baseline x86-64 target has no FMA: same bits.
+add_compile_options($<$<COMPILE_LANG_AND_ID:CXX,GNU,Clang>:-ffp-contract=off>)
 
 option(GRANARIA_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(GRANARIA_TESTS "Build the GoogleTest suite" ON)

@@ -6,7 +6,9 @@
 //   c = beta (1/s), or beta/m (Absolute); likewise for the spin with T and I.
 // Two forms: one particle at a time, and (quasi-2D, SSE2) two at a time, one per lane. Each
 // lane does the scalar form's IEEE operations in its order (no -ffast-math, no FMA
-// contraction: SSE2 has none), so both give the same bits (test_integrate.cpp).
+// contraction: -ffp-contract=off in CMakeLists.txt), so both give the same bits
+// (test_integrate.cpp). NaN payloads and signs are not part of that promise: a NaN stops the
+// run (the guards name the particle).
 #include <algorithm>
 #include <cmath>
 #include <cstdint>

@@ -58,7 +58,8 @@ class Simulation {
   virtual double kinetic_energy() const = 0;
   // No particle's coordinate along axis (0..2) is below it: the minimum over the store after
   // the last step's integration (a removal since can only raise the true minimum), or the
-  // minimum now after particles_mut or before the first step; +inf for an empty store.
+  // minimum now after particles_mut, before the first step or after a failed step; +inf for an
+  // empty store.
   virtual double position_lower_bound(int axis) const = 0;
 };
 

@@ -159,7 +159,7 @@ class SimulationT final : public Simulation {
   double position_lower_bound(int axis) const override {
     if (axis < 0 || axis > 2) throw std::out_of_range("position_lower_bound: axis " + std::to_string(axis));
     // Quasi-2D: z is not integrated, so its bound is the minimum now.
-    if (pos_lo_valid_ && axis < Dim) return pos_lo_[axis];
+    if (pos_lo_valid_ && axis < Dim && st_.size() > 0) return pos_lo_[axis];
     const std::vector<double>& c = axis == 0 ? st_.x : axis == 1 ? st_.y : st_.z;
     double m = std::numeric_limits<double>::infinity();
     for (double v : c) m = std::min(m, v);
@@ -1059,6 +1059,7 @@ class SimulationT final : public Simulation {
     double sd2 = 0;
     constexpr double inf = std::numeric_limits<double>::infinity();
     double lo[3] = {inf, inf, inf};  // the new positions' minimum per axis
+    pos_lo_valid_ = false;           // pass 2 moves particles even when it then throws
 #pragma omp parallel
     {
       // Each thread the same contiguous block of particles in both passes (whole pairs, for
@@ -1224,8 +1225,9 @@ class SimulationT final : public Simulation {
     try {
       forces_and_motion(t0);
     } catch (const RunError&) {
-      // Leave the state of the last completed step (particles untouched: the guards throw
-      // before integrating), with its contact lists, for the diagnostic checkpoint. After a
+      // Leave the state of the last completed step (particles untouched: every guard but the
+      // one for a non-finite velocity throws before integrating), with its contact lists, for
+      // the diagnostic checkpoint. After a
       // rebuild that is the old slots (or the imported list): the new ones lack the pairs that
       // moved out of reach; the next step builds again from them.
       if (rebuilt_) {

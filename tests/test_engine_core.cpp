@@ -237,6 +237,7 @@ TEST(Determinism, ParticleMovedOutOfTheDomainBetweenStepsIsReported) {
 // position_lower_bound: the exact minimum after a step (2D and 3D, every axis), still a bound
 // after a removal, and the minimum now after particles_mut.
 TEST(Determinism, PositionLowerBoundIsTheMinimumAfterAStep) {
+  omp_set_num_threads(2);  // the threads' minima are merged
   for (int dim : {2, 3}) {
     auto sim = make_simulation(moving_box(dim));
     auto minimum = [&](int axis) {
@@ -245,8 +246,17 @@ TEST(Determinism, PositionLowerBoundIsTheMinimumAfterAStep) {
       return *std::min_element(c.begin(), c.end());
     };
     EXPECT_EQ(sim->position_lower_bound(1), minimum(1));  // before the first step
-    sim->run(150, {});
-    for (int axis = 0; axis < 3; ++axis) EXPECT_EQ(sim->position_lower_bound(axis), minimum(axis)) << dim << axis;
+    // Step by step: the store is in y-major cell order, so the lowest y sits in the first
+    // thread's block; the lowest x is in the second thread's half at some steps.
+    int second_half = 0;
+    for (int k = 0; k < 150; ++k) {
+      sim->run(1, {});
+      for (int axis = 0; axis < 3; ++axis)
+        ASSERT_EQ(sim->position_lower_bound(axis), minimum(axis)) << dim << " " << axis << " " << k;
+      const std::vector<double>& x = sim->particles().x;
+      second_half += size_t(std::min_element(x.begin(), x.end()) - x.begin()) >= x.size() / 2;
+    }
+    EXPECT_GT(second_half, 0) << dim;
     const ParticleStore& P = sim->particles();
     std::vector<char> keep(P.size(), 1);
     keep[size_t(std::min_element(P.y.begin(), P.y.end()) - P.y.begin())] = 0;
@@ -634,6 +644,7 @@ void expect_wall_detection_matches_brute_force(int dim) {
       if (wall_overlap(s.walls[w], s.particles[p].x, s.particles[p].radius, dim) > 0)
         expected.insert({uint32_t(p), uint32_t(w)});
   EXPECT_GT(expected.size(), 50u);
+  EXPECT_EQ(found.size(), c.a.size()) << "a wall contact listed twice";
   EXPECT_EQ(found, expected);
 }
 }  // namespace

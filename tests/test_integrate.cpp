@@ -107,6 +107,34 @@ TEST(Integrate, TwoLaneFormMatchesTheScalarFormBitForBit) {
   EXPECT_EQ(cases, 3 * 4 * 2 * 3);
 }
 
+// changed: 0 when every cell is as before, 1 when a single one differs, in either lane (an
+// even or an odd store index) and in the tail.
+TEST(Integrate, TwoLaneFormNotesASingleChangedCell) {
+  const long n = 65;
+  State base = make_state(n, 5u);
+  base.x[10] = 0.1, base.fy[20] = 0, base.tz[31] = 0;  // all inside, all finite
+  const MotionParams P{1e-6, 0.0, false};
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  State ref = base;  // the new cells, by the one-particle form
+  {
+    const ScanGrid G = grid(ref, false, false);
+    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+    for (long p = 0; p < n; ++p) integrate_one<2>(ref.fields(), P, G, p, false, A);
+  }
+  for (long flip : {-1L, 40L, 41L, 63L, 64L}) {
+    State s = base;
+    s.old = ref.cell;
+    if (flip >= 0) s.old[size_t(flip)] += 1;
+    const ScanGrid G = grid(s, false, true);
+    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+    integrate_block<2>(s.fields(), P, G, 0, n, false, A);
+    EXPECT_EQ(A.changed, flip >= 0 ? 1 : 0) << "flipped " << flip;
+    EXPECT_EQ(s.cell, ref.cell);
+    EXPECT_EQ(A.bad, n);
+    EXPECT_EQ(A.sbad, n);
+  }
+}
+
 // The edge cases the comparison relies on, against the definitions: the first non-finite
 // particle, the first outside the domain, the faces' cells, the largest displacement, the
 // smallest coordinates.
