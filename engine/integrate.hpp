@@ -121,6 +121,13 @@ inline void integrate_one(const MotionFields& M, const MotionParams& P, const Sc
 }
 
 #if defined(__SSE2__)
+// Bit k set: lane k of s is finite (|s| < inf is false for inf and NaN), as std::isfinite.
+inline int finite_lanes(__m128d s) {
+  const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+  const __m128d inf = _mm_set1_pd(std::numeric_limits<double>::infinity());
+  return _mm_movemask_pd(_mm_cmplt_pd(_mm_and_pd(s, abs_mask), inf));
+}
+
 // Quasi-2D, the particles [b, e) two at a time; returns the first index left for the scalar
 // form (the last one when e - b is odd). A pair with a lane outside the domain or not finite
 // is rescanned by scan_cell, lane by lane (max and min are idempotent).
@@ -153,8 +160,6 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
   // coordinate and cell number exactly.
   const __m128d last0 = _mm_set1_pd(double(G.nc[0] - 1)), last1 = _mm_set1_pd(double(G.nc[1] - 1));
   const __m128d nc0 = _mm_set1_pd(double(G.nc[0]));
-  const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
-  const __m128d inf = _mm_set1_pd(std::numeric_limits<double>::infinity());
   __m128d d2 = _mm_set1_pd(A.d2), xlo = _mm_set1_pd(A.lo[0]), ylo = _mm_set1_pd(A.lo[1]);
   __m128i diff = _mm_setzero_si128();
   long p = b;
@@ -179,9 +184,7 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
     _mm_storeu_pd(vx + p, v0), _mm_storeu_pd(vy + p, v1), _mm_storeu_pd(wz + p, w);
     _mm_storeu_pd(px + p, x), _mm_storeu_pd(py + p, y);
     xlo = _mm_min_pd(x, xlo), ylo = _mm_min_pd(y, ylo);
-    // isfinite(v_x + v_y + w_z): |s| < inf is false for inf and NaN
-    const __m128d s = _mm_add_pd(_mm_add_pd(v0, v1), w);
-    const int fin = _mm_movemask_pd(_mm_cmplt_pd(_mm_and_pd(s, abs_mask), inf));
+    const int fin = finite_lanes(_mm_add_pd(_mm_add_pd(v0, v1), w));  // isfinite(v_x + v_y + w_z)
     if (fin != 3) A.bad = std::min(A.bad, (fin & 1) ? p + 1 : p);
     if (track) {  // std::max(acc, d2) keeps acc for a NaN d2; so does maxpd(d2, acc)
       const uint32_t r0 = row_of[p], r1 = row_of[p + 1];

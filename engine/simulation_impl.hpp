@@ -1124,8 +1124,6 @@ class SimulationT final : public Simulation {
     long bad = n;
 #if defined(__SSE2__)
     const __m128d g0 = _mm_set1_pd(g[0]), g1 = _mm_set1_pd(g[1]), zero = _mm_setzero_pd();
-    const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
-    const __m128d inf = _mm_set1_pd(std::numeric_limits<double>::infinity());
 #endif
     for (long p = b; p < e; ++p) {
 #if defined(__SSE2__)
@@ -1140,8 +1138,7 @@ class SimulationT final : public Simulation {
             const __m128d m = _mm_loadu_pd(mass + p);
             const __m128d fx = _mm_add_pd(_mm_mul_pd(m, g0), zero), fy = _mm_add_pd(_mm_mul_pd(m, g1), zero);
             _mm_storeu_pd(fo[0] + p, fx), _mm_storeu_pd(fo[1] + p, fy), _mm_storeu_pd(to[2] + p, zero);
-            const __m128d sum = _mm_add_pd(_mm_add_pd(fx, fy), zero);
-            const int fin = _mm_movemask_pd(_mm_cmplt_pd(_mm_and_pd(sum, abs_mask), inf));
+            const int fin = finite_lanes(_mm_add_pd(_mm_add_pd(fx, fy), zero));
             if (fin != 3) bad = std::min(bad, (fin & 1) ? p + 1 : p);
             ++p;  // and the loop's ++p
             continue;
