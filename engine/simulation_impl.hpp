@@ -760,9 +760,10 @@ class SimulationT final : public Simulation {
   // overlap exceeds stability.max_overlap_fraction of the smaller radius, tested without a
   // division) are the calling thread's reduction copies.
   // In blocks of kBlock slots: first every slot's range test (branch-free: in range or not is
-  // close to random), then the geometry of those in range, then their laws. Each geometry is
-  // a chain of a square root and divisions, as is each law; with the geometries of a block in
-  // one short loop the processor overlaps them instead of waiting for each before its law.
+  // close to random), then the geometry of those in range, then their laws' stages. Each
+  // geometry is a chain of a square root and divisions, as is each stage of a law; with one
+  // stage of a block's contacts in one short loop the processor overlaps their chains instead
+  // of waiting for each.
   // Guided schedule: the slots in range are not spread evenly over the list (an opening
   // orifice empties the bottom's contacts first: 434 against 2308 in the two halves of the
   // hard bench at step 2000), and a slot's law costs far more than its test. Any schedule
@@ -862,12 +863,26 @@ class SimulationT final : public Simulation {
         over += g.overlap > lim * std::min(ri, rj);
         mat[u] = size_t(st_.material[i]) * nm + size_t(st_.material[j]);
       }
+      // The laws in stages, each over the block (ContactLaw::compute): normal, the tangential
+      // law's preparation (if it has one), tangential.
+      union Normal {
+        physics::NormalResult r;
+        Normal() {}
+      } NR[kBlock];
+      for (int u = 0; u < cnt; ++u) {
+        const uint32_t s = sel[u];
+        History& h = S.hist[s];
+        h = S.old_live[s] ? S.old_hist[s] : History{};
+        ::new (static_cast<void*>(&NR[u].r)) physics::NormalResult(Law::normal_stage(pp_params_[mat[u]], G[u].g, h));
+      }
+      double prep[kBlock];
+      if constexpr (Law::prepares)
+        for (int u = 0; u < cnt; ++u) prep[u] = Law::prepare_stage(pp_params_[mat[u]], G[u].g, NR[u].r, S.hist[sel[u]]);
       for (int u = 0; u < cnt; ++u) {
         const uint32_t s = sel[u];
         const physics::ContactGeom& g = G[u].g;
-        History& h = S.hist[s];
-        h = S.old_live[s] ? S.old_hist[s] : History{};
-        const physics::ContactForce r = Law::compute(pp_params_[mat[u]], g, h);
+        const physics::ContactForce r =
+            Law::tangential_stage(pp_params_[mat[u]], g, NR[u].r, Law::prepares ? prep[u] : 0.0, S.hist[s]);
         active += r.active;
         Touch[Ri[s]] = 1, Touch[Rj[s]] = 1;
         if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only

@@ -38,16 +38,39 @@ struct ContactLaw {
     return Normal::detection_range(p.normal, Rstar_max);
   }
 
-  // Force on i; resets the history when the contact is not active.
+  // A tangential law may split off a first part, prepare(p, g, nr, h) -> double, whose value
+  // compute(p, g, nr, value, h) takes.
+  static constexpr bool prepares =
+      requires(const typename Tangential::Params& p, const ContactGeom& g, const NormalResult& nr,
+               const typename Tangential::History& h) { Tangential::prepare(p, g, nr, h); };
+
+  // Force on i; resets the history when the contact is not active. In stages, which the
+  // engine's pair loop runs each over a block of contacts (all normal stages, then all
+  // preparations, then all tangential stages): each stage is a chain of roots and divisions,
+  // and the processor then overlaps the chains of neighbouring contacts instead of waiting
+  // for each law's end.
   [[gnu::always_inline]] static ContactForce compute(const Params& p, const ContactGeom& g, History& h) {
-    ContactForce out;
+    const NormalResult nr = normal_stage(p, g, h);
+    return tangential_stage(p, g, nr, prepare_stage(p, g, nr, h), h);
+  }
+  [[gnu::always_inline]] static NormalResult normal_stage(const Params& p, const ContactGeom& g, History& h) {
     const NormalResult nr = Normal::compute(p.normal, g, h.normal);
-    if (!nr.active) {
-      h = History{};
-      return out;
-    }
+    if (!nr.active) h = History{};
+    return nr;
+  }
+  [[gnu::always_inline]] static double prepare_stage(const Params& p, const ContactGeom& g,
+                                                     const NormalResult& nr, const History& h) {
+    if constexpr (prepares) return nr.active ? Tangential::prepare(p.tangential, g, nr, h.tangential) : 0.0;
+    else return 0.0;
+  }
+  [[gnu::always_inline]] static ContactForce tangential_stage(const Params& p, const ContactGeom& g,
+                                                              const NormalResult& nr, double prep,
+                                                              History& h) {
+    ContactForce out;
+    if (!nr.active) return out;
     out.active = true;
-    out.tang = Tangential::compute(p.tangential, g, nr, h.tangential);
+    if constexpr (prepares) out.tang = Tangential::compute(p.tangential, g, nr, prep, h.tangential);
+    else out.tang = Tangential::compute(p.tangential, g, nr, h.tangential);
     out.force = out.tang - nr.N * g.n;
     return out;
   }

@@ -53,7 +53,19 @@ struct ThorntonAdhesiveTangential {
     return std::sqrt(peeling_force_sq(p, N, Nc));
   }
 
+  // The first part of compute(), a stage of its own over the engine's blocks (ContactLaw):
+  // the peeled contact's radius, a^3 = 3 R* (N + 2 Nc) / (4 E*); 0 while peeling.
+  [[gnu::always_inline]] static double prepare(const Params& p, const ContactGeom& g,
+                                               const NormalResult& nr, const History& h) {
+    if (h.peeled == 0) return 0.0;
+    return cbrt_nonneg(3.0 * g.Rstar * (nr.N + 2.0 * nr.Nc) / (4.0 * p.Estar));
+  }
   static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr,
+                      History& h) {
+    return compute(p, g, nr, prepare(p, g, nr, h), h);
+  }
+  // aeff: prepare()'s value for this contact and step.
+  static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr, double aeff,
                       History& h) {
     const Vec3 dd = g.vt * g.dt;
     const double Neff = nr.N + 2.0 * nr.Nc;
@@ -76,7 +88,6 @@ struct ThorntonAdhesiveTangential {
       h.md.T = T;
       return T;
     }
-    const double aeff = cbrt_nonneg(3.0 * g.Rstar * Neff / (4.0 * p.Estar));
     return md_step_for(g.planar, p.Gstar, p.mu, Neff, nr.dN, aeff, g.n, dd, 0.0, h.md);
   }
   // |T|^2 / (2 k_t), k_t = 8 G* a with the JKR radius (J).
