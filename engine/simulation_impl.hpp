@@ -284,7 +284,10 @@ class SimulationT final : public Simulation {
     std::vector<uint8_t> live, old_live;     // in range this step / last step
     std::vector<SlotForce> fc;               // force on i, n x T (torque / radius)
     std::vector<uint32_t> g_start, g_list;   // by row: 2 slot + (row is j), ascending partner id
-    void rotate_buffers() { hist.swap(old_hist), live.swap(old_live); }
+    // Per block of kBlock slots: its slots in range this step / last step (the pair loop's
+    // split between threads).
+    std::vector<uint32_t> blk, old_blk;
+    void rotate_buffers() { hist.swap(old_hist), live.swap(old_live), blk.swap(old_blk); }
   };
   static constexpr uint32_t kDead = 0xffffffffu;  // cur_ of a removed particle's row
 
@@ -664,6 +667,7 @@ class SimulationT final : public Simulation {
     S.ri.resize(m), S.rj.resize(m), S.ci.resize(m), S.cj.resize(m), S.a.resize(m), S.b.resize(m);
     S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
     S.fc.resize(m);  // written for every slot each step
+    S.blk.resize(size_t((long(m) + kBlock - 1) / kBlock)), S.old_blk.assign(S.blk.size(), 0);
     S.g_start.assign(n + 1, 0);
     std::vector<uint32_t> fill;
     auto bump = [](uint32_t& c) { return std::atomic_ref<uint32_t>(c).fetch_add(1, std::memory_order_relaxed); };
@@ -702,6 +706,7 @@ class SimulationT final : public Simulation {
           for (uint32_t v = u; v > S.g_start[r] && partner(S.g_list[v - 1]) > partner(S.g_list[v]); --v)
             std::swap(S.g_list[v - 1], S.g_list[v]);
     }
+    for (size_t s = 0; s < m; ++s) S.old_blk[s / kBlock] += S.old_live[s];
     // The old slots (and a consumed stash) stay until the step completes: a failed step
     // restores them (step_once).
     prev_sl_ = std::move(sl_);
@@ -764,11 +769,15 @@ class SimulationT final : public Simulation {
   // geometry is a chain of a square root and divisions, as is each stage of a law; with one
   // stage of a block's contacts in one short loop the processor overlaps their chains instead
   // of waiting for each.
-  // Guided schedule: the slots in range are not spread evenly over the list (an opening
-  // orifice empties the bottom's contacts first: 434 against 2308 in the two halves of the
-  // hard bench at step 2000), and a slot's law costs far more than its test. Any schedule
-  // gives the same bits (each slot writes only itself).
+  // Each thread takes a contiguous share of the blocks of equal estimated cost: kBlock range
+  // tests per block plus kLawCost for each of its slots in range last step. The slots in
+  // range are not spread evenly over the list (an opening orifice empties the bottom's
+  // contacts first: 434 against 2308 in the two halves of the hard bench at step 2000), and
+  // a share that follows them keeps a slot, and its history, with the same thread (and cache)
+  // from step to step, where a dynamic schedule moved them. Any split gives the same bits
+  // (each slot writes only itself).
   static constexpr long kBlock = 16;
+  static constexpr uint64_t kLawCost = 20;  // instructions of a law / of a range test, about
   void pair_forces(size_t& active, size_t& over) {
     Slots& S = sl_;
     const long m = static_cast<long>(S.ri.size());
@@ -794,8 +803,29 @@ class SimulationT final : public Simulation {
     mine.assign(S.g_start.size() - 1, 0);
     if (omp_get_thread_num() == 0) touch_team_ = omp_get_num_threads();
     uint8_t* __restrict Touch = mine.data();
-#pragma omp for schedule(guided, 2) nowait
-    for (long kb = 0; kb < m; kb += kBlock) {
+    const long nb = (m + kBlock - 1) / kBlock;
+    long b0 = 0, b1 = nb;
+    if (const int t = omp_get_thread_num(), nt = omp_get_num_threads(); nt > 1) {
+      const uint32_t* ob = S.old_blk.data();
+      uint64_t total = 0;
+      for (long b = 0; b < nb; ++b) total += uint64_t(kBlock) + kLawCost * ob[b];
+      // [b0, b1): from the first block whose cost prefix reaches total t / nt to the first
+      // reaching total (t + 1) / nt (the next thread's b0); every cost is > 0.
+      const uint64_t lo = total * uint64_t(t) / uint64_t(nt), hi = total * uint64_t(t + 1) / uint64_t(nt);
+      uint64_t acc = 0;
+      b0 = b1 = nb;
+      for (long b = 0; b < nb; ++b) {
+        if (b0 == nb && acc >= lo) b0 = b;
+        if (acc >= hi) {
+          b1 = b;
+          break;
+        }
+        acc += uint64_t(kBlock) + kLawCost * ob[b];
+      }
+      b0 = std::min(b0, b1);
+    }
+    uint32_t* __restrict Blk = S.blk.data();
+    for (long kb = b0 * kBlock; kb < std::min(m, b1 * kBlock); kb += kBlock) {
       const long ke = std::min(m, kb + kBlock);
       uint32_t sel[kBlock];
       double D2[kBlock];
@@ -822,6 +852,7 @@ class SimulationT final : public Simulation {
         sel[cnt] = uint32_t(s), D2[cnt] = d2;
         cnt += in;
       }
+      Blk[kb / kBlock] = uint32_t(cnt);
       // Storage for 16 geometries, not default-initialised as a block; each one's lifetime
       // starts below, where all its members are then set (the compiler drops the zeroing).
       union Geom {
