@@ -123,6 +123,7 @@ class SimulationT final : public Simulation {
 
   void remove_particles(const std::vector<char>& keep) override {
     if (prev_index_.size() != keep.size()) prev_index_.assign(keep.size(), -1), prev_valid_ = false;
+    prev_identity_ = false;
     if (nb_valid_) {  // the list keeps its rows; a removed particle's row is dead
       size_t w = 0;
       for (size_t k = 0; k < keep.size(); ++k) {
@@ -321,6 +322,7 @@ class SimulationT final : public Simulation {
       st_.group[k] = s.group;
     }
     prev_index_.assign(P.size(), -1);
+    prev_identity_ = false;
   }
 
   void setup_grid() {
@@ -457,7 +459,7 @@ class SimulationT final : public Simulation {
       }
     }
     if (!std::all_of(unsorted_.begin(), unsorted_.end(), [](char u) { return u == 0; })) {
-      prev_index_.swap(prev_tmp_);
+      prev_index_.swap(prev_tmp_), prev_identity_ = false;
       if (rows) row_of_.swap(row_tmp_), cur_valid_ = false;
       cell_.swap(cell_new_);
     }
@@ -1256,7 +1258,8 @@ class SimulationT final : public Simulation {
   }
 
   void step_once() {
-    if (prev_index_.size() != st_.size()) prev_index_.assign(st_.size(), -1), prev_valid_ = false;
+    if (prev_index_.size() != st_.size())
+      prev_index_.assign(st_.size(), -1), prev_valid_ = false, prev_identity_ = false;
     auto t0 = Clock::now();
     sort_by_cell();
     times_.sort += secs(t0);
@@ -1289,9 +1292,13 @@ class SimulationT final : public Simulation {
       prev_sl_ = Slots{};
       if (stash_consumed_) stash_a_.clear(), stash_b_.clear(), stash_hist_.clear();
     }
-    // This step's list is next step's "old" list, in today's store order.
-    prev_index_.resize(st_.size());
-    for (size_t k = 0; k < prev_index_.size(); ++k) prev_index_[k] = int64_t(k);
+    // This step's list is next step's "old" list, in today's store order: prev_index_ becomes
+    // the identity (it is one already unless the store was reordered or resized).
+    if (!prev_identity_ || prev_index_.size() != st_.size()) {
+      prev_index_.resize(st_.size());
+      for (size_t k = 0; k < prev_index_.size(); ++k) prev_index_[k] = int64_t(k);
+      prev_identity_ = true;
+    }
     prev_valid_ = true;
     ++step_;
     time_ = static_cast<double>(step_) * dt_;
@@ -1379,6 +1386,7 @@ class SimulationT final : public Simulation {
   // (-1: not present). Composed through sorts and removals; lets the wall history look in
   // last step's per-particle ranges instead of building an id index every step.
   std::vector<int64_t> prev_index_, prev_tmp_;
+  bool prev_identity_ = false;  // prev_index_[k] = k for every k
   bool prev_valid_ = false;
   bool cells_valid_ = false;
   // wall contacts
