@@ -173,6 +173,15 @@ TEST(Detection, NeighbourListGivesTheSameBitsForAnySkin) {
   }
 }
 
+// Three threads (more than the cores here): the pair loop's cost-balanced shares and every
+// region's blocks split unevenly, and no bit changes (2D Hertz + M&D, 2D JKR + Thornton with
+// removals, 3D). A mutation dropping the first block of the third share fails it.
+TEST(Determinism, ThreeThreadsGiveTheBitsOfOne) {
+  EXPECT_EQ(moving_box_digest(2, 0.2, 3, 2000), moving_box_digest(2, 0.2, 1, 2000));
+  EXPECT_EQ(moving_box_digest(2, 0.2, 3, 2000, true, true), moving_box_digest(2, 0.2, 1, 2000, true, true));
+  EXPECT_EQ(moving_box_digest(3, 0.2, 3, 600), moving_box_digest(3, 0.2, 1, 600));
+}
+
 // run.min_particles_per_thread: the step's thread count drops from 2 to 1 when removal takes
 // the 900 spheres below 2 x 400 half way; the bits stay those of one thread throughout.
 TEST(Determinism, ThreadCountChangingMidRunChangesNoBit) {
