@@ -19,6 +19,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cassert>
 #include <bit>
 #include <chrono>
 #include <cmath>
@@ -806,6 +807,7 @@ class SimulationT final : public Simulation {
     if (omp_get_thread_num() == 0) touch_team_ = omp_get_num_threads();
     uint8_t* __restrict Touch = mine.data();
     const long nb = (m + kBlock - 1) / kBlock;
+    assert(S.old_blk.size() == size_t(nb) && S.blk.size() == size_t(nb));  // sized by the build
     long b0 = 0, b1 = nb;
     if (const int t = omp_get_thread_num(), nt = omp_get_num_threads(); nt > 1) {
       const uint32_t* ob = S.old_blk.data();
@@ -1299,6 +1301,9 @@ class SimulationT final : public Simulation {
       for (size_t k = 0; k < prev_index_.size(); ++k) prev_index_[k] = int64_t(k);
       prev_identity_ = true;
     }
+#ifndef NDEBUG
+    for (size_t k = 0; k < prev_index_.size(); ++k) assert(prev_index_[k] == int64_t(k));
+#endif
     prev_valid_ = true;
     ++step_;
     time_ = static_cast<double>(step_) * dt_;
