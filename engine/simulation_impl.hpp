@@ -1275,9 +1275,9 @@ class SimulationT final : public Simulation {
     } catch (const RunError&) {
       // Leave the state of the last completed step (particles untouched: every guard but the
       // one for a non-finite velocity throws before integrating), with its contact lists, for
-      // the diagnostic checkpoint. After a
-      // rebuild that is the old slots (or the imported list): the new ones lack the pairs that
-      // moved out of reach; the next step builds again from them.
+      // the diagnostic checkpoint. After a rebuild that is the old slots (or the imported
+      // list): the new ones lack the pairs that moved out of reach; the next step builds again
+      // from them.
       if (rebuilt_) {
         sl_ = std::move(prev_sl_);
         nb_valid_ = false;
