@@ -669,7 +669,7 @@ class SimulationT final : public Simulation {
     const size_t m = off[nl];
     S.ri.resize(m), S.rj.resize(m), S.ci.resize(m), S.cj.resize(m), S.a.resize(m), S.b.resize(m);
     S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
-    S.fc.resize(m);  // written for every slot each step
+    S.fc.resize(m);  // written while in range; read only then
     S.blk.resize(size_t((long(m) + kBlock - 1) / kBlock)), S.old_blk.assign(S.blk.size(), 0);
     S.g_start.assign(n + 1, 0);
     std::vector<uint32_t> fill;
@@ -781,6 +781,7 @@ class SimulationT final : public Simulation {
   // (each slot writes only itself).
   static constexpr long kBlock = 16;
   static constexpr uint64_t kLawCost = 20;  // instructions of a law / of a range test, about
+  static constexpr size_t kPrefetchBytes = size_t(8) << 20;  // slot histories and forces
   void pair_forces(size_t& active, size_t& over) {
     Slots& S = sl_;
     const long m = static_cast<long>(S.ri.size());
@@ -829,10 +830,9 @@ class SimulationT final : public Simulation {
       b0 = std::min(b0, b1);
     }
     uint32_t* __restrict Blk = S.blk.data();
-    for (long kb = b0 * kBlock; kb < std::min(m, b1 * kBlock); kb += kBlock) {
+    // Range stage of a block [kb, ke): its slots in range into sel, their d2 into D2.
+    auto range_stage = [&](long kb, uint32_t* __restrict sel, double* __restrict D2) {
       const long ke = std::min(m, kb + kBlock);
-      uint32_t sel[kBlock];
-      double D2[kBlock];
       int cnt = 0;
       if (refresh)
         for (long s = kb; s < ke; ++s) {
@@ -850,13 +850,58 @@ class SimulationT final : public Simulation {
         }
         const double rr = (Rad[i] + Rad[j]) + range;
         const bool in = (i != j) & (d2 < rr * rr);  // i = j: a removed row's slot
-        Live[s] = in;
-        // The gather adds these +0 for a slot out of range (in quasi-2D it reads f_x, f_y, c_z).
-        Fc[s] = SlotForce{};
+        Live[s] = in;  // the gather reads fc only where live: no store for the others
         sel[cnt] = uint32_t(s), D2[cnt] = d2;
         cnt += in;
       }
       Blk[kb / kBlock] = uint32_t(cnt);
+      return cnt;
+    };
+    // The next block's range stage runs before this block's laws, and its contacts' slot and
+    // particle data are prefetched: in a large store they are far apart (a gas of 500,000
+    // spheres has 2% of its slots in range) and each would otherwise wait on memory.
+    // Inlined by force: GCC's IPA takes a function of prefetches alone for one without effect
+    // and drops its calls.
+    auto prefetch = [&](const uint32_t* sel, int cnt) __attribute__((always_inline)) {
+      // Every cache line of [a, a + len) (len is a constant: unrolled); pfw for writing.
+      auto pf = [](const void* a, size_t len) __attribute__((always_inline)) {
+        const char* c = static_cast<const char*>(a);
+        for (size_t o = 0; o < len; o += 64) __builtin_prefetch(c + o);
+        __builtin_prefetch(c + len - 1);
+      };
+      auto pfw = [](void* a, size_t len) __attribute__((always_inline)) {
+        char* c = static_cast<char*>(a);
+        for (size_t o = 0; o < len; o += 64) __builtin_prefetch(c + o, 1);
+        __builtin_prefetch(c + len - 1, 1);
+      };
+      for (int u = 0; u < cnt; ++u) {
+        const uint32_t s = sel[u], i = Ci[s], j = Cj[s];
+        pf(&S.old_hist[s], sizeof(History)), pfw(&S.hist[s], sizeof(History)), pfw(&Fc[s], sizeof(SlotForce));
+        for (const uint32_t k : {i, j}) {
+          __builtin_prefetch(&st_.vx[k]), __builtin_prefetch(&st_.vy[k]), __builtin_prefetch(&st_.wz[k]);
+          if constexpr (Dim == 3)
+            __builtin_prefetch(&st_.vz[k]), __builtin_prefetch(&st_.wx[k]), __builtin_prefetch(&st_.wy[k]);
+          __builtin_prefetch(&st_.material[k]);
+          if constexpr (Law::uses_mass) __builtin_prefetch(&st_.mass[k]);
+        }
+      }
+    };
+    // Prefetching pays only where the slots outgrow the caches; below, its instructions cost
+    // 2% (HARD and ADHE at 1 thread).
+    const bool ahead = size_t(m) * (2 * sizeof(History) + sizeof(SlotForce)) > kPrefetchBytes;
+    uint32_t sels[2][kBlock];
+    double D2s[2][kBlock];
+    int cnts[2] = {0, 0};
+    const long kbeg = b0 * kBlock, kend = std::min(m, b1 * kBlock);
+    if (kbeg < kend) cnts[0] = range_stage(kbeg, sels[0], D2s[0]);
+    for (long kb = kbeg, cur = 0; kb < kend; kb += kBlock, cur ^= 1) {
+      if (kb + kBlock < kend) {
+        cnts[cur ^ 1] = range_stage(kb + kBlock, sels[cur ^ 1], D2s[cur ^ 1]);
+        if (ahead) prefetch(sels[cur ^ 1], cnts[cur ^ 1]);
+      }
+      const uint32_t* __restrict sel = sels[cur];
+      const double* __restrict D2 = D2s[cur];
+      const int cnt = cnts[cur];
       // Storage for 16 geometries, not default-initialised as a block; each one's lifetime
       // starts below, where all its members are then set (the compiler drops the zeroing).
       union Geom {
@@ -1159,6 +1204,7 @@ class SimulationT final : public Simulation {
     const uint32_t* __restrict gs = sl_.g_start.data();
     const uint32_t* __restrict gl = sl_.g_list.data();
     const SlotForce* __restrict sfc = sl_.fc.data();
+    const uint8_t* __restrict live = sl_.live.data();
     const int tn = touch_team_;
     const uint8_t* __restrict touch0 = row_touch_[0].data();
     const uint8_t* __restrict touch1 = row_touch_[tn > 1 ? 1 : 0].data();
@@ -1201,11 +1247,11 @@ class SimulationT final : public Simulation {
       // (F[2] and T[0..1] stay 0).
       double F[3] = {m * g[0] + 0.0, m * g[1] + 0.0, Dim == 3 ? m * g[2] + 0.0 : 0.0}, T[3] = {0, 0, 0};
       constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
-      // Pairs in ascending partner id, branch-free: a slot out of range holds f = c = +0,
-      // and adding +-0 changes no sum here (F and T start from m g + 0 and 0, never -0, and a
-      // sum is -0 only if both terms are), so a row without a pair in range skips them all
-      // (half the particles early in the discharge, 98% late). j's side adds -f, negated by
-      // its sign bit (exact).
+      // Pairs in ascending partner id, branch-free: a slot out of range adds +0 in place of
+      // its fc (last written when it was in range, or zero), and adding +-0 changes no sum
+      // here (F and T start from m g + 0 and 0, never -0, and a sum is -0 only if both terms
+      // are), so a row without a pair in range skips them all (half the particles early in
+      // the discharge, 98% late). j's side adds -f, negated by its sign bit (exact).
       const uint32_t row = row_of[p];
       bool any = touch0[row] | touch1[row];
       for (int u = 2; u < tn; ++u) any |= row_touch_[size_t(u)][row] != 0;
@@ -1213,23 +1259,25 @@ class SimulationT final : public Simulation {
 #if defined(__SSE2__)
         if constexpr (Dim == 2) {  // (f_x, f_y) in the two lanes: the same two sums
           const __m128d sign[2] = {_mm_setzero_pd(), _mm_set1_pd(-0.0)};
+          const __m128d keep[2] = {_mm_setzero_pd(), _mm_castsi128_pd(_mm_set1_epi32(-1))};
           __m128d Fv = _mm_set_pd(F[1], F[0]);
           for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
-            const uint32_t ent = gl[k];
-            const SlotForce& sf = sfc[ent >> 1];
-            Fv = _mm_add_pd(Fv, _mm_xor_pd(_mm_loadu_pd(sf.f), sign[ent & 1]));
-            T[2] += r * sf.c[0];
+            const uint32_t ent = gl[k], s = ent >> 1;
+            const SlotForce& sf = sfc[s];
+            const unsigned in = live[s];
+            Fv = _mm_add_pd(Fv, _mm_and_pd(_mm_xor_pd(_mm_loadu_pd(sf.f), sign[ent & 1]), keep[in]));
+            T[2] += r * std::bit_cast<double>(std::bit_cast<uint64_t>(sf.c[0]) & (0 - uint64_t(in)));
           }
           F[0] = _mm_cvtsd_f64(Fv), F[1] = _mm_cvtsd_f64(_mm_unpackhi_pd(Fv, Fv));
         } else
 #endif
           for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
-            const uint32_t ent = gl[k];
-            const SlotForce& sf = sfc[ent >> 1];
-            const uint64_t neg = uint64_t(ent & 1) << 63;
+            const uint32_t ent = gl[k], s = ent >> 1;
+            const SlotForce& sf = sfc[s];
+            const uint64_t neg = uint64_t(ent & 1) << 63, keep = 0 - uint64_t(live[s]);
             for (int c = f0; c < f1; ++c)
-              F[c] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[c]) ^ neg);
-            for (int c = t0; c < 3; ++c) T[c] += r * sf.c[c - t0];
+              F[c] += std::bit_cast<double>((std::bit_cast<uint64_t>(sf.f[c]) ^ neg) & keep);
+            for (int c = t0; c < 3; ++c) T[c] += r * std::bit_cast<double>(std::bit_cast<uint64_t>(sf.c[c - t0]) & keep);
           }
       }
       for (uint32_t k = wstart[p]; k < wstart[p + 1]; ++k) {
