@@ -336,7 +336,9 @@ class SimulationT final : public Simulation {
     range_ = 0;
     for (const auto& pr : pp_params_) range_ = std::max(range_, Law::detection_range(pr, rstar_max));
     for (const auto& pr : pw_params_) range_ = std::max(range_, Law::detection_range(pr, rstar_max));
-    const double cs = std::max(2.0 * rmax + range_, 1e-300);
+    // Cells at least the neighbour list's reach: its build then searches only the cells next
+    // to a particle's (K = 1 in build_neighbours).
+    const double cs = std::max(2.0 * rmax + range_ + skin_, 1e-300);
     for (int d = 0; d < 3; ++d) {
       const double len = spec_.hi[d] - spec_.lo[d];
       ncell_[d] = (Dim == 2 && d == 2) ? 1 : std::max<long>(1, static_cast<long>(len / cs));
