@@ -1,4 +1,6 @@
 // The granaria command line (CLI11): run, resume, info, validate. Exit codes: docs/cli.md.
+#include <omp.h>
+#include <sched.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
@@ -7,6 +9,7 @@
 #include <fstream>
 #include <iostream>
 #include <sstream>
+#include <vector>
 
 #include "engine/errors.hpp"
 #include "engine/validation.hpp"
@@ -67,6 +70,20 @@ int main(int argc, char** argv) {
   if (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("GOMP_SPINCOUNT")) {
     setenv("OMP_WAIT_POLICY", "active", 1);
     setenv("GOMP_SPINCOUNT", "3000000", 1);
+    // With OMP_PROC_BIND / OMP_PLACES the runtime has bound this thread to the first place, and
+    // execv keeps that mask: the new process would put every thread on that one place (both
+    // threads on one core, 3x slower). Give it every place's CPUs back first.
+    if (const int np = omp_get_num_places(); np > 0) {
+      cpu_set_t all;
+      CPU_ZERO(&all);
+      for (int pl = 0; pl < np; ++pl) {
+        std::vector<int> ids(size_t(omp_get_place_num_procs(pl)));
+        omp_get_place_proc_ids(pl, ids.data());
+        for (int id : ids)
+          if (id >= 0 && id < CPU_SETSIZE) CPU_SET(id, &all);
+      }
+      sched_setaffinity(0, sizeof all, &all);
+    }
     execv("/proc/self/exe", argv);  // returns only on failure: carry on with the default
   }
   CLI::App app{"Granaria: DEM engine for granular flow (Thornton contact models)"};

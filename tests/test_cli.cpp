@@ -1,11 +1,13 @@
 // The granaria command line end to end: thread-count identity of the quick scene, refusal to
 // overwrite a run folder, exit codes for bad input.
 #include <gtest/gtest.h>
+#include <sched.h>
 
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <set>
 #include <sstream>
 #include <string>
 
@@ -110,5 +112,30 @@ TEST(Cli, TimeStepFarAboveRayleighEndsInBlowUpErrorWithoutNaN) {
   EXPECT_EQ(info.find("nan"), std::string::npos) << info;
   EXPECT_FALSE(fs::exists(d / "checkpoints") && !fs::is_empty(d / "checkpoints"));
   EXPECT_NE(read(d / "run.log").find("diagnostic checkpoint of step"), std::string::npos);
+  fs::remove_all(d);
+}
+
+// With OpenMP binding (OMP_PROC_BIND / OMP_PLACES) the runtime binds the initial thread to the
+// first place before main, and main's re-execution (io/main.cpp) kept that one-CPU mask: both
+// threads then shared a core (3x slower). They must land on different CPUs.
+TEST(Cli, BoundThreadsRunOnDifferentCpus) {
+  cpu_set_t mask;
+  CPU_ZERO(&mask);
+  if (sched_getaffinity(0, sizeof mask, &mask) != 0 || CPU_COUNT(&mask) < 2)
+    GTEST_SKIP() << "fewer than 2 CPUs available to this process";
+  const fs::path d = tmpdir("bind");
+  fs::create_directories(d);
+  const std::string log = (d / "log").string();
+  const int rc = std::system(("OMP_PROC_BIND=spread OMP_PLACES=cores OMP_DISPLAY_AFFINITY=true " + bin +
+                              " run " + quick + " --set run.min_particles_per_thread=0 --steps 10 --threads 2 --out " +
+                              (d / "r").string() + " >" + log + " 2>&1")
+                                 .c_str());
+  ASSERT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 0) << read(log);
+  std::set<std::string> cpus;  // OMP_AFFINITY_FORMAT's default ends in "affinity %A"
+  const std::string out = read(log);
+  const std::regex re("affinity ([0-9,-]+)");
+  for (auto it = std::sregex_iterator(out.begin(), out.end(), re); it != std::sregex_iterator(); ++it)
+    cpus.insert((*it)[1].str());
+  EXPECT_EQ(cpus.size(), 2u) << out;
   fs::remove_all(d);
 }
