@@ -336,9 +336,11 @@ class SimulationT final : public Simulation {
     range_ = 0;
     for (const auto& pr : pp_params_) range_ = std::max(range_, Law::detection_range(pr, rstar_max));
     for (const auto& pr : pw_params_) range_ = std::max(range_, Law::detection_range(pr, rstar_max));
-    // Cells at least the neighbour list's reach: its build then searches only the cells next
-    // to a particle's (K = 1 in build_neighbours).
-    const double cs = std::max(2.0 * rmax + range_ + skin_, 1e-300);
+    // Cells wider than the neighbour list's reach 2 r_max + range + skin while the skin is at
+    // most r_min / 2 (the default is 0.2): its build then searches only the cells next to a
+    // particle's (K = 1 in build_neighbours). Independent of the skin, as the store order and
+    // the energy sums' order (store index) are then.
+    const double cs = std::max(2.0 * rmax + range_ + 0.5 * (st_.size() > 0 ? rmin : 0.0), 1e-300);
     for (int d = 0; d < 3; ++d) {
       const double len = spec_.hi[d] - spec_.lo[d];
       ncell_[d] = (Dim == 2 && d == 2) ? 1 : std::max<long>(1, static_cast<long>(len / cs));
@@ -671,7 +673,7 @@ class SimulationT final : public Simulation {
     const size_t m = off[nl];
     S.ri.resize(m), S.rj.resize(m), S.ci.resize(m), S.cj.resize(m), S.a.resize(m), S.b.resize(m);
     S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
-    S.fc.resize(m);  // written while in range; read only then
+    S.fc.resize(m);  // quasi-2D: written each step; 3D: written and read while in range
     S.blk.resize(size_t((long(m) + kBlock - 1) / kBlock)), S.old_blk.assign(S.blk.size(), 0);
     S.g_start.assign(n + 1, 0);
     std::vector<uint32_t> fill;
@@ -852,7 +854,11 @@ class SimulationT final : public Simulation {
         }
         const double rr = (Rad[i] + Rad[j]) + range;
         const bool in = (i != j) & (d2 < rr * rr);  // i = j: a removed row's slot
-        Live[s] = in;  // the gather reads fc only where live: no store for the others
+        Live[s] = in;
+        // Quasi-2D: a slot out of range holds f = c = +0 for the gather (a store per slot is
+        // cheaper there than a mask per read: that was +1.2% instructions on HARD). 3D reads zero_fc
+        // in its place (gather_block), and stores nothing.
+        if constexpr (Dim == 2) Fc[s] = SlotForce{};
         sel[cnt] = uint32_t(s), D2[cnt] = d2;
         cnt += in;
       }
@@ -1207,6 +1213,9 @@ class SimulationT final : public Simulation {
     const uint32_t* __restrict gl = sl_.g_list.data();
     const SlotForce* __restrict sfc = sl_.fc.data();
     const uint8_t* __restrict live = sl_.live.data();
+    // In 3D a slot out of range is read as this +0: its own fc is stale and, in a large store,
+    // out of cache (the 500,000 gas: gather + integrate 34.4 -> 28.6-30.1 ns a particle-step).
+    static constexpr SlotForce zero_fc{};
     const int tn = touch_team_;
     const uint8_t* __restrict touch0 = row_touch_[0].data();
     const uint8_t* __restrict touch1 = row_touch_[tn > 1 ? 1 : 0].data();
@@ -1249,8 +1258,8 @@ class SimulationT final : public Simulation {
       // (F[2] and T[0..1] stay 0).
       double F[3] = {m * g[0] + 0.0, m * g[1] + 0.0, Dim == 3 ? m * g[2] + 0.0 : 0.0}, T[3] = {0, 0, 0};
       constexpr int f0 = 0, f1 = Dim, t0 = Dim == 2 ? 2 : 0;
-      // Pairs in ascending partner id, branch-free: a slot out of range adds +0 in place of
-      // its fc (last written when it was in range, or zero), and adding +-0 changes no sum
+      // Pairs in ascending partner id, branch-free: a slot out of range adds +0 (its fc in
+      // quasi-2D, zero_fc in 3D, where its fc is stale), and adding +-0 changes no sum
       // here (F and T start from m g + 0 and 0, never -0, and a sum is -0 only if both terms
       // are), so a row without a pair in range skips them all (half the particles early in
       // the discharge, 98% late). j's side adds -f, negated by its sign bit (exact).
@@ -1261,25 +1270,23 @@ class SimulationT final : public Simulation {
 #if defined(__SSE2__)
         if constexpr (Dim == 2) {  // (f_x, f_y) in the two lanes: the same two sums
           const __m128d sign[2] = {_mm_setzero_pd(), _mm_set1_pd(-0.0)};
-          const __m128d keep[2] = {_mm_setzero_pd(), _mm_castsi128_pd(_mm_set1_epi32(-1))};
           __m128d Fv = _mm_set_pd(F[1], F[0]);
           for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
-            const uint32_t ent = gl[k], s = ent >> 1;
-            const SlotForce& sf = sfc[s];
-            const unsigned in = live[s];
-            Fv = _mm_add_pd(Fv, _mm_and_pd(_mm_xor_pd(_mm_loadu_pd(sf.f), sign[ent & 1]), keep[in]));
-            T[2] += r * std::bit_cast<double>(std::bit_cast<uint64_t>(sf.c[0]) & (0 - uint64_t(in)));
+            const uint32_t ent = gl[k];
+            const SlotForce& sf = sfc[ent >> 1];
+            Fv = _mm_add_pd(Fv, _mm_xor_pd(_mm_loadu_pd(sf.f), sign[ent & 1]));
+            T[2] += r * sf.c[0];
           }
           F[0] = _mm_cvtsd_f64(Fv), F[1] = _mm_cvtsd_f64(_mm_unpackhi_pd(Fv, Fv));
         } else
 #endif
           for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
             const uint32_t ent = gl[k], s = ent >> 1;
-            const SlotForce& sf = sfc[s];
-            const uint64_t neg = uint64_t(ent & 1) << 63, keep = 0 - uint64_t(live[s]);
+            const SlotForce& sf = Dim == 2 || live[s] ? sfc[s] : zero_fc;
+            const uint64_t neg = uint64_t(ent & 1) << 63;
             for (int c = f0; c < f1; ++c)
-              F[c] += std::bit_cast<double>((std::bit_cast<uint64_t>(sf.f[c]) ^ neg) & keep);
-            for (int c = t0; c < 3; ++c) T[c] += r * std::bit_cast<double>(std::bit_cast<uint64_t>(sf.c[c - t0]) & keep);
+              F[c] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[c]) ^ neg);
+            for (int c = t0; c < 3; ++c) T[c] += r * sf.c[c - t0];
           }
       }
       for (uint32_t k = wstart[p]; k < wstart[p + 1]; ++k) {

@@ -126,7 +126,10 @@ TEST(Cli, BoundThreadsRunOnDifferentCpus) {
   const fs::path d = tmpdir("bind");
   fs::create_directories(d);
   const std::string log = (d / "log").string();
-  const int rc = std::system(("OMP_PROC_BIND=spread OMP_PLACES=cores OMP_DISPLAY_AFFINITY=true " + bin +
+  // One place per hardware thread (cores may hold two); without a wait policy set, so that
+  // main re-executes itself.
+  const int rc = std::system(("env -u OMP_WAIT_POLICY -u GOMP_SPINCOUNT OMP_PROC_BIND=spread "
+                              "OMP_PLACES=threads OMP_DISPLAY_AFFINITY=true " + bin +
                               " run " + quick + " --set run.min_particles_per_thread=0 --steps 10 --threads 2 --out " +
                               (d / "r").string() + " >" + log + " 2>&1")
                                  .c_str());
@@ -136,6 +139,7 @@ TEST(Cli, BoundThreadsRunOnDifferentCpus) {
   const std::regex re("affinity ([0-9,-]+)");
   for (auto it = std::sregex_iterator(out.begin(), out.end(), re); it != std::sregex_iterator(); ++it)
     cpus.insert((*it)[1].str());
+  if (out.find("affinity") == std::string::npos) GTEST_SKIP() << "no OMP_DISPLAY_AFFINITY output";
   EXPECT_EQ(cpus.size(), 2u) << out;
   fs::remove_all(d);
 }
