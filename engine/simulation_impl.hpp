@@ -856,8 +856,8 @@ class SimulationT final : public Simulation {
         const bool in = (i != j) & (d2 < rr * rr);  // i = j: a removed row's slot
         Live[s] = in;
         // Quasi-2D: a slot out of range holds f = c = +0 for the gather (a store per slot is
-        // cheaper there than a mask per read: that was +1.2% instructions on HARD). 3D reads zero_fc
-        // in its place (gather_block), and stores nothing.
+        // cheaper there than a mask per read, which was +1.2% instructions on HARD). 3D reads
+        // zero_fc in its place (gather_block) and stores nothing.
         if constexpr (Dim == 2) Fc[s] = SlotForce{};
         sel[cnt] = uint32_t(s), D2[cnt] = d2;
         cnt += in;

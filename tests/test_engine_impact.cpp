@@ -146,3 +146,32 @@ TEST(Hertz, SphereRestingOnWallHasStaticHertzOverlap) {
   EXPECT_NEAR(ov / alpha, 1.0, 5e-3);
   EXPECT_LT(std::abs(sim->particles().vy[0]), 1e-6);
 }
+
+// Newton's cradle of three spheres in 3D: B hits A, which takes B's velocity and hits C while
+// the pair A-B, separated by much less than the skin, is still in the neighbour list. Every
+// pair force acts equally and oppositely, so the total momentum stays m v to rounding. A slot
+// out of range that still fed its last contact force to the gather would push A alone.
+TEST(Hertz, CradleConservesMomentumWhileASeparatedPairIsListed) {
+  const physics::Material mat{"hard", 2650.0, 7.0e10, 0.25, 0.35};
+  const double R = 1e-3, v = 0.5, g = 1e-2 * R;
+  SceneSpec s = impact_scene(mat, R);
+  s.particles.push_back({Vec3(-2 * R - g, 0, 0), Vec3::Zero(), Vec3::Zero(), R, 0, 0});    // C
+  s.particles.push_back({Vec3(0, 0, 0), Vec3::Zero(), Vec3::Zero(), R, 0, 0});             // A
+  s.particles.push_back({Vec3(2 * R + 1e-3 * R, 0, 0), Vec3(-v, 0, 0), Vec3::Zero(), R, 0, 0});  // B
+  const double m = 4.0 / 3.0 * M_PI * mat.density * R * R * R;
+  const double Es = mat.youngs_modulus / (2 * (1 - mat.poisson_ratio * mat.poisson_ratio));
+  s.dt = 0.01 * hertz_oracle(m / 2, R / 2, Es, v).t_c;
+  auto sim = make_simulation(s);
+  const auto& P = sim->particles();
+  double worst = 0, vc = 0;
+  for (int k = 0; k < 20000 && vc < 0.99 * v; ++k) {
+    sim->run(1, {});
+    double p = 0;
+    for (size_t q = 0; q < 3; ++q) p += P.vx[q];
+    worst = std::max(worst, std::abs(p + v));
+    for (size_t q = 0; q < 3; ++q)
+      if (P.id[q] == 0) vc = -P.vx[q];
+  }
+  EXPECT_GT(vc, 0.99 * v);  // C leaves with (nearly) all of B's velocity
+  EXPECT_LT(worst, 1e-12 * v);
+}
