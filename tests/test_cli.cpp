@@ -139,7 +139,7 @@ TEST(Cli, BoundThreadsRunOnDifferentCpus) {
   const std::regex re("affinity ([0-9,-]+)");
   for (auto it = std::sregex_iterator(out.begin(), out.end(), re); it != std::sregex_iterator(); ++it)
     cpus.insert((*it)[1].str());
-  if (out.find("affinity") == std::string::npos) GTEST_SKIP() << "no OMP_DISPLAY_AFFINITY output";
-  EXPECT_EQ(cpus.size(), 2u) << out;
   fs::remove_all(d);
+  if (cpus.empty()) GTEST_SKIP() << "no OMP_DISPLAY_AFFINITY output";
+  EXPECT_EQ(cpus.size(), 2u) << out;
 }
