@@ -28,6 +28,7 @@
 #include "io/checkpoint.hpp"
 #include "io/config.hpp"
 #include "io/runner.hpp"
+#include "scratch.hpp"
 
 using namespace granaria;
 namespace fs = std::filesystem;
@@ -68,27 +69,8 @@ std::string hertz_md(uint64_t steps, const std::string& extra = "") {
   return scene("hertz", "mindlin_deresiewicz", 0.0, steps, extra);
 }
 
-std::vector<fs::path>& made_dirs() {
-  static std::vector<fs::path> v;
-  return v;
-}
-
-// Removes the test folders when every test passed (kept for inspection otherwise).
-struct CleanupEnv : ::testing::Environment {
-  void TearDown() override {
-    if (!::testing::UnitTest::GetInstance()->Passed()) return;
-    std::error_code ec;
-    for (const auto& d : made_dirs()) fs::remove_all(d, ec);
-  }
-};
-[[maybe_unused]] auto* const kCleanup = ::testing::AddGlobalTestEnvironment(new CleanupEnv);
-
 fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() /
-                     ("granaria_ckpt_" + std::to_string(::getpid()) + "_" + name);
-  fs::remove_all(d);
-  made_dirs().push_back(d);
-  return d;
+  return testing_scratch::scratch_dir("granaria_ckpt", name);
 }
 
 io::RunOutcome run_inproc(const std::string& text, const fs::path& dir, int64_t steps, int threads,

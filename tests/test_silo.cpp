@@ -19,6 +19,7 @@
 #include "io/config.hpp"
 #include "io/runner.hpp"
 #include "io/silo.hpp"
+#include "scratch.hpp"
 
 using namespace granaria;
 namespace fs = std::filesystem;
@@ -140,7 +141,7 @@ std::string json_value(const std::string& j, const std::string& key) {
 const fs::path& packing() {
   static fs::path p;
   if (p.empty()) {
-    const fs::path dir = fs::temp_directory_path() / ("granaria_test_silo_fill_" + std::to_string(::getpid()));
+    const fs::path dir = testing_scratch::scratch_dir("granaria_test_silo_fill");
     const auto out = run(silo_config(kWide, kFill, kSettle, 40000, 2000.0), dir.string());
     EXPECT_EQ(out.exit_reason, "settled");
     p = dir / "packing.h5";
@@ -180,7 +181,7 @@ TEST(Silo, FillSettlesAndKeepsContactHistory) {
 }
 
 TEST(Silo, WideOrificeDischargesEverythingExactly) {
-  const fs::path dir = fs::temp_directory_path() / ("granaria_test_silo_wide_" + std::to_string(::getpid()));
+  const fs::path dir = testing_scratch::scratch_dir("granaria_test_silo_wide");
   const auto out = run(silo_config(kWide, packing_block(packing().string()), kDischargeWide,
                                    400000, 0.0),
                        dir.string());
@@ -269,7 +270,7 @@ print('ok', len(grids))
 }
 
 TEST(Silo, NarrowOrificeJams) {
-  const fs::path dir = fs::temp_directory_path() / ("granaria_test_silo_jam_" + std::to_string(::getpid()));
+  const fs::path dir = testing_scratch::scratch_dir("granaria_test_silo_jam");
   // b = 0.9 mm = 1.5 mean diameters
   const auto out = run(silo_config(0.0009, packing_block(packing().string()), R"(
 [discharge]
@@ -288,8 +289,7 @@ jam_time_s = 0.04
 // A discharge interrupted by the step limit and resumed from its checkpoint records exactly
 // what the unbroken run records: every recorder's state travels in the checkpoint.
 TEST(Silo, ResumedDischargeRecordsTheSame) {
-  const fs::path base = fs::temp_directory_path() / ("granaria_test_silo_resume_" + std::to_string(::getpid()));
-  fs::remove_all(base);
+  const fs::path base = testing_scratch::scratch_dir("granaria_test_silo_resume");
   fs::create_directories(base);
   const std::string text = silo_config(kWide, packing_block(packing().string()), kDischargeWide,
                                        400000, 0.0);
