@@ -31,6 +31,7 @@
 #include <vector>
 
 #include "engine/errors.hpp"
+#include "engine/chunk_queue.hpp"
 #include "engine/history_map.hpp"
 #include "engine/integrate.hpp"
 #include "engine/simulation.hpp"
@@ -289,6 +290,9 @@ class SimulationT final : public Simulation {
     // Per block of kBlock slots: its slots in range this step / last step (the pair loop's
     // split between threads).
     std::vector<uint32_t> blk, old_blk;
+    // Per block, the row whose candidate search listed its first slot (ascending; then n):
+    // rows [blk_row[b], blk_row[b + 1]) listed their pairs in block b or later ones.
+    std::vector<uint32_t> blk_row;
     void rotate_buffers() { hist.swap(old_hist), live.swap(old_live), blk.swap(old_blk); }
   };
   static constexpr uint32_t kDead = 0xffffffffu;  // cur_ of a removed particle's row
@@ -545,7 +549,11 @@ class SimulationT final : public Simulation {
     const int nt = omp_get_max_threads();
     // Valid while no particle has moved 0.45 skin since the build: a pair that was farther
     // apart than r_p + r_q + range + skin is then still farther than r_p + r_q + range.
-    if (!nb_valid_ || 4.0 * max_disp2_ > 0.81 * skin_ * skin_) build_neighbours();
+    if (!nb_valid_ || 4.0 * max_disp2_ > 0.81 * skin_ * skin_) {
+      const auto t0 = Clock::now();
+      build_neighbours();
+      times_.neighbour_build += secs(t0);
+    }
     const bool set_cur = !cur_valid_;
     if (set_cur) slot_cur_valid_ = false;
     wc_.tl_p.resize(nt), wc_.tl_q.resize(nt), wc_.start.resize(n + 1);
@@ -675,6 +683,8 @@ class SimulationT final : public Simulation {
     S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
     S.fc.resize(m);  // quasi-2D: written each step; 3D: written and read while in range
     S.blk.resize(size_t((long(m) + kBlock - 1) / kBlock)), S.old_blk.assign(S.blk.size(), 0);
+    S.blk_row.resize(S.blk.size() + 1);
+    S.blk_row.back() = uint32_t(n);
     S.g_start.assign(n + 1, 0);
     std::vector<uint32_t> fill;
     auto bump = [](uint32_t& c) { return std::atomic_ref<uint32_t>(c).fetch_add(1, std::memory_order_relaxed); };
@@ -695,6 +705,7 @@ class SimulationT final : public Simulation {
           if (old >= 0 && (from_stash || sl_.old_live[old]))
             S.old_hist[k] = src_h[old], S.old_live[k] = 1;
           bump(S.g_start[p + 1]), bump(S.g_start[q + 1]);
+          if (k % kBlock == 0) S.blk_row[k / kBlock] = p;
         }
       }
 #pragma omp single
@@ -776,16 +787,73 @@ class SimulationT final : public Simulation {
   // geometry is a chain of a square root and divisions, as is each stage of a law; with one
   // stage of a block's contacts in one short loop the processor overlaps their chains instead
   // of waiting for each.
-  // Each thread takes a contiguous share of the blocks of equal estimated cost: kBlock range
+  // Each thread's share is a contiguous run of blocks of equal estimated cost: kBlock range
   // tests per block plus kLawCost for each of its slots in range last step. The slots in
   // range are not spread evenly over the list (an opening orifice empties the bottom's
   // contacts first: 434 against 2308 in the two halves of the hard bench at step 2000), and
   // a share that follows them keeps a slot, and its history, with the same thread (and cache)
-  // from step to step, where a dynamic schedule moved them. Any split gives the same bits
-  // (each slot writes only itself).
+  // from step to step, where a dynamic schedule moved them. The shares are handed out in
+  // chunks of kChunkBlocks (ChunkQueue): a thread done with its own steals the rest of the
+  // other's, so a slower core costs its own share's lag, not the whole gap. Any split gives
+  // the same bits (each slot writes only itself).
   static constexpr long kBlock = 16;
+  static constexpr long kChunkBlocks = 16;
+  static constexpr uint64_t kRowCost = 10;  // a particle's gather and integration / a range test
+  static constexpr long kMoveChunk = 256;   // particles per chunk of the gather and integration
   static constexpr uint64_t kLawCost = 20;  // instructions of a law / of a range test, about
   static constexpr size_t kPrefetchBytes = size_t(8) << 20;  // slot histories and forces
+  // The threads' shares of the pair loop and of the gather and integration, and their chunks
+  // (ChunkQueue), for nt threads; outside the parallel regions. Thread t's share of the slots
+  // is blocks [B_t, B_t+1), of the particles the rows from blk_row[B_t] on: the rows whose
+  // pairs its blocks hold. A thread then integrates the particles its pair loop read, most of
+  // whose neighbours are its own too: where another core had read the positions and
+  // velocities it writes, each cache line written costs a transfer (7 ns a line on this
+  // VM, against 1.5 ns local: 5 arrays of 1,250 doubles in 7.2 us against 1.5). B_t: the
+  // first block at which the cost prefix reaches total t / nt, a block costing kBlock range
+  // tests, kLawCost per slot in range last step and kRowCost per row it starts.
+  // Chunk c of the pairs is blocks [pair_chunk_[c], pair_chunk_[c + 1]), of the particles
+  // [move_chunk_[c], move_chunk_[c + 1]).
+  void split_work(int nt) {
+    const long nb = long(sl_.old_blk.size()), n = long(st_.size());
+    const uint32_t* ob = sl_.old_blk.data();
+    const uint32_t* br = sl_.blk_row.data();
+    auto cost = [ob, br](long b) { return uint64_t(kBlock) + kLawCost * ob[b] + kRowCost * (br[b + 1] - br[b]); };
+    uint64_t total = 0;
+    for (long b = 0; b < nb; ++b) total += cost(b);
+    share_blk_.assign(size_t(nt) + 1, nb);
+    share_blk_[0] = 0;
+    uint64_t acc = 0;
+    int u = 1;
+    for (long b = 0; b < nb && u < nt; acc += cost(b), ++b)
+      while (u < nt && acc >= total * uint64_t(u) / uint64_t(nt)) share_blk_[size_t(u++)] = b;
+    share_chunk_.assign(size_t(nt) + 1, 0);
+    pair_chunk_.clear();
+    for (int t = 0; t < nt; ++t) {
+      share_chunk_[size_t(t)] = long(pair_chunk_.size());
+      for (long b = share_blk_[size_t(t)]; b < share_blk_[size_t(t) + 1]; b += kChunkBlocks)
+        pair_chunk_.push_back(b);
+    }
+    share_chunk_[size_t(nt)] = long(pair_chunk_.size());
+    pair_chunk_.push_back(nb);
+    pair_queue_.reset(nt, [this](int t) { return share_chunk_[size_t(t)]; });
+    // The particles: share t from its first block's row (the store's order has moved on since
+    // the build, and removals shrank it: only locality depends on this), even for the two-lane
+    // kernels, in chunks of kMoveChunk.
+    move_share_.assign(size_t(nt) + 1, 0);
+    move_chunk_.clear();
+    for (int t = 0; t < nt; ++t) {
+      move_share_[size_t(t)] = long(move_chunk_.size());
+      const long sb = share_blk_[size_t(t)], se = share_blk_[size_t(t) + 1];
+      const long p0 = t == 0 ? 0 : std::min(n, long(br[sb]) & ~1L);
+      const long p1 = t + 1 == nt ? n : std::min(n, long(br[se]) & ~1L);
+      for (long p = p0; p < p1; p += kMoveChunk) move_chunk_.push_back(p);
+    }
+    move_share_[size_t(nt)] = long(move_chunk_.size());
+    move_chunk_.push_back(n);
+    gather_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
+    integrate_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
+  }
+
   void pair_forces(size_t& active, size_t& over) {
     Slots& S = sl_;
     const long m = static_cast<long>(S.ri.size());
@@ -811,28 +879,7 @@ class SimulationT final : public Simulation {
     mine.assign(S.g_start.size() - 1, 0);
     if (omp_get_thread_num() == 0) touch_team_ = omp_get_num_threads();
     uint8_t* __restrict Touch = mine.data();
-    const long nb = (m + kBlock - 1) / kBlock;
-    assert(S.old_blk.size() == size_t(nb) && S.blk.size() == size_t(nb));  // sized by the build
-    long b0 = 0, b1 = nb;
-    if (const int t = omp_get_thread_num(), nt = omp_get_num_threads(); nt > 1) {
-      const uint32_t* ob = S.old_blk.data();
-      uint64_t total = 0;
-      for (long b = 0; b < nb; ++b) total += uint64_t(kBlock) + kLawCost * ob[b];
-      // [b0, b1): from the first block whose cost prefix reaches total t / nt to the first
-      // reaching total (t + 1) / nt (the next thread's b0); every cost is > 0.
-      const uint64_t lo = total * uint64_t(t) / uint64_t(nt), hi = total * uint64_t(t + 1) / uint64_t(nt);
-      uint64_t acc = 0;
-      b0 = b1 = nb;
-      for (long b = 0; b < nb; ++b) {
-        if (b0 == nb && acc >= lo) b0 = b;
-        if (acc >= hi) {
-          b1 = b;
-          break;
-        }
-        acc += uint64_t(kBlock) + kLawCost * ob[b];
-      }
-      b0 = std::min(b0, b1);
-    }
+    assert(S.old_blk.size() == size_t((m + kBlock - 1) / kBlock) && S.blk.size() == S.old_blk.size());
     uint32_t* __restrict Blk = S.blk.data();
     // Range stage of a block [kb, ke): its slots in range into sel, their d2 into D2.
     auto range_stage = [&](long kb, uint32_t* __restrict sel, double* __restrict D2) {
@@ -900,11 +947,19 @@ class SimulationT final : public Simulation {
     uint32_t sels[2][kBlock];
     double D2s[2][kBlock];
     int cnts[2] = {0, 0};
-    const long kbeg = b0 * kBlock, kend = std::min(m, b1 * kBlock);
-    if (kbeg < kend) cnts[0] = range_stage(kbeg, sels[0], D2s[0]);
-    for (long kb = kbeg, cur = 0; kb < kend; kb += kBlock, cur ^= 1) {
-      if (kb + kBlock < kend) {
-        cnts[cur ^ 1] = range_stage(kb + kBlock, sels[cur ^ 1], D2s[cur ^ 1]);
+    // Chunks from pair_queue_ (split_work). The next block's range stage runs ahead,
+    // also across chunks: a chunk's last block claims the next chunk first.
+    const int t = omp_get_thread_num();
+    auto chunk_slots = [&](long c, long& kb, long& ke) {
+      kb = pair_chunk_[size_t(c)] * kBlock, ke = std::min(m, pair_chunk_[size_t(c) + 1] * kBlock);
+    };
+    long c = pair_queue_.next(t), kb = 0, kend = 0;
+    if (c >= 0) chunk_slots(c, kb, kend), cnts[0] = range_stage(kb, sels[0], D2s[0]);
+    for (int cur = 0; c >= 0; cur ^= 1) {
+      long nc = c, nkb = kb + kBlock, nkend = kend;
+      if (nkb >= kend && (nc = pair_queue_.next(t)) >= 0) chunk_slots(nc, nkb, nkend);
+      if (nc >= 0) {
+        cnts[cur ^ 1] = range_stage(nkb, sels[cur ^ 1], D2s[cur ^ 1]);
         if (ahead) prefetch(sels[cur ^ 1], cnts[cur ^ 1]);
       }
       const uint32_t* __restrict sel = sels[cur];
@@ -981,6 +1036,7 @@ class SimulationT final : public Simulation {
           for (int e = 0; e < 3; ++e) Fc[s].f[e] = r.force[e], Fc[s].c[e] = cvec[e];
         }
       }
+      c = nc, kb = nkb, kend = nkend;
     }
   }
 
@@ -1142,6 +1198,7 @@ class SimulationT final : public Simulation {
     throw RunError(m.str());
   }
 
+
   // ---- 5+6. gather and integrate (paper eq. 1-4, central differences as in TRUBAL) --------
   // v^{n+1/2} = [v^{n-1/2}(1 - c dt/2) + (F/m) dt] / (1 + c dt/2), x^{n+1} = x^n + v^{n+1/2} dt;
   // c = damping (1/s) or beta/m (Absolute); likewise for spin with I.
@@ -1163,23 +1220,26 @@ class SimulationT final : public Simulation {
     constexpr double inf = std::numeric_limits<double>::infinity();
     double lo[3] = {inf, inf, inf};  // the new positions' minimum per axis
     pos_lo_valid_ = false;           // pass 2 moves particles even when it then throws
+    // Both passes in the chunks of split_work (whole pairs, for the two-lane kernels), each
+    // thread's share the same contiguous run in both (ChunkQueue: the rest stolen by a thread
+    // done with its own); min, | and max are exact in any order.
+    auto chunk = [this](long c, long& b, long& e) { b = move_chunk_[size_t(c)], e = move_chunk_[size_t(c) + 1]; };
 #pragma omp parallel
     {
-      // Each thread the same contiguous block of particles in both passes (whole pairs, for
-      // the two-lane kernel); min, | and max are exact in any order.
-      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
-      const long nq = (n + 1) / 2;
-      const long b = std::min(2 * (nq * t / nt), n), e = std::min(2 * (nq * (t + 1) / nt), n);
+      const int t = omp_get_thread_num();
       // Pass 1: forces and torques. All are checked before any particle moves, so a
       // non-finite force leaves the last completed step intact.
-      const long bf = gather_block(b, e);
+      long bf = n;
+      for (long c = gather_queue_.next(t), b, e; c >= 0; c = gather_queue_.next(t))
+        chunk(c, b, e), bf = std::min(bf, gather_block(b, e));
 #pragma omp critical(granaria_gather)
       bad_force = std::min(bad_force, bf);
 #pragma omp barrier
       if (bad_force == n) {  // every thread sees the same bad_force
         // Pass 2: integrate and scan.
         IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
-        integrate_block(b, e, SG, check_inert, A);
+        for (long c = integrate_queue_.next(t), b, e; c >= 0; c = integrate_queue_.next(t))
+          chunk(c, b, e), integrate_block(b, e, SG, check_inert, A);
 #pragma omp critical(granaria_integrate)
         {
           bad = std::min(bad, A.bad), sbad = std::min(sbad, A.sbad), schanged |= A.changed;
@@ -1384,6 +1444,7 @@ class SimulationT final : public Simulation {
     size_t ap = 0, aw = 0;
     size_t over_p = 0, over_w = 0;
     row_touch_.resize(size_t(omp_get_max_threads()));
+    split_work(omp_get_max_threads());
 #pragma omp parallel reduction(+ : ap, aw, over_p, over_w)
     {
       pair_forces(ap, over_p);
@@ -1424,6 +1485,10 @@ class SimulationT final : public Simulation {
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
   std::vector<std::vector<uint8_t>> row_touch_;  // per thread, by row: a pair in range this step
   int touch_team_ = 1;                   // threads that filled row_touch_ this step
+  // The pair loop's shares (first block, first chunk per thread) and chunks (first block).
+  std::vector<long> share_blk_, share_chunk_, pair_chunk_;
+  std::vector<long> move_share_, move_chunk_;  // the particles': first chunk, chunks' first index
+  ChunkQueue pair_queue_, gather_queue_, integrate_queue_;
   std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row
   std::vector<uint32_t> cur_;            // by row: store index now (kDead if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
