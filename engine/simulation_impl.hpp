@@ -105,7 +105,6 @@ class SimulationT final : public Simulation {
     planar_clean_ = false;  // the caller may set any field
     pos_lo_valid_ = false;
     nb_valid_ = false;    // the caller may move, add or reorder particles
-    prev_valid_ = false;  // the caller may reorder: find last step's contacts by id
     energy_window_.clear();  // the caller may change the energy
     return st_;
   }
@@ -124,8 +123,6 @@ class SimulationT final : public Simulation {
   const PhaseTimes& phase_times() const override { return times_; }
 
   void remove_particles(const std::vector<char>& keep) override {
-    if (prev_index_.size() != keep.size()) prev_index_.assign(keep.size(), -1), prev_valid_ = false;
-    prev_identity_ = false;
     if (nb_valid_) {  // the list keeps its rows; a removed particle's row is dead
       size_t w = 0;
       for (size_t k = 0; k < keep.size(); ++k) {
@@ -144,18 +141,18 @@ class SimulationT final : public Simulation {
       auto is_gone = [&gone](uint32_t id) { return id < gone.size() && gone[id]; };
       for (size_t s = 0; s < sl_.live.size(); ++s)
         if (is_gone(sl_.a[s]) || is_gone(sl_.b[s])) sl_.live[s] = 0;
-      size_t w = 0;
-      for (size_t k = 0; k < stash_a_.size(); ++k)
-        if (!is_gone(stash_a_[k]) && !is_gone(stash_b_[k]))
-          stash_a_[w] = stash_a_[k], stash_b_[w] = stash_b_[k], stash_hist_[w] = stash_hist_[k], ++w;
-      stash_a_.resize(w), stash_b_.resize(w), stash_hist_.resize(w);
+      for (size_t s = 0; s < sl_.w_live.size(); ++s)
+        if (is_gone(sl_.w_id[s])) sl_.w_live[s] = 0;
+      for (Stash* st : {&stash_, &wall_stash_}) {
+        size_t w = 0;
+        for (size_t k = 0; k < st->a.size(); ++k)
+          if (!is_gone(st->a[k]) && (st == &wall_stash_ || !is_gone(st->b[k])))
+            st->a[w] = st->a[k], st->b[w] = st->b[k], st->hist[w] = st->hist[k], ++w;
+        st->a.resize(w), st->b.resize(w), st->hist.resize(w);
+      }
     }
     st_.compact(keep);
     if (st_.size() == 0) nb_valid_ = false;  // no row left to stand in for a dead one
-    size_t w = 0;  // keep the link to last step's wall contact list
-    for (size_t k = 0; k < keep.size(); ++k)
-      if (keep[k]) prev_index_[w++] = prev_index_[k];
-    prev_index_.resize(w);
     cells_valid_ = false;
   }
 
@@ -179,8 +176,8 @@ class SimulationT final : public Simulation {
     return e;
   }
 
-  // Pairs in ascending (a, b) and walls in list order: the same file whatever the thread
-  // count or the neighbour list's history.
+  // In ascending keys, (a, b) for pairs and (particle id, wall) for walls: the same file
+  // whatever the thread count or the neighbour list's history.
   ContactState export_contacts(bool walls) const override {
     ContactState s;
     History h0{};
@@ -194,21 +191,23 @@ class SimulationT final : public Simulation {
         s.columns[col++].values.push_back(static_cast<double>(v));
       });
     };
-    if (walls) {
-      s.a = wc_.key_a, s.b = wc_.key_b;
-      for (const History& h : wc_.hist) put(h);
-    } else if (stash_valid_) {
-      s.a = stash_a_, s.b = stash_b_;
-      for (const History& h : stash_hist_) put(h);
-    } else {
-      std::vector<uint32_t> live;
-      for (uint32_t k = 0; k < sl_.live.size(); ++k)
-        if (sl_.live[k]) live.push_back(k);
-      std::sort(live.begin(), live.end(), [this](uint32_t u, uint32_t v) {
-        return sl_.a[u] != sl_.a[v] ? sl_.a[u] < sl_.a[v] : sl_.b[u] < sl_.b[v];
-      });
-      for (uint32_t k : live) s.a.push_back(sl_.a[k]), s.b.push_back(sl_.b[k]), put(sl_.hist[k]);
+    const Stash& st = walls ? wall_stash_ : stash_;
+    if (st.valid) {
+      s.a = st.a, s.b = st.b;
+      for (const History& h : st.hist) put(h);
+      return s;
     }
+    const std::vector<uint8_t>& lv = walls ? sl_.w_live : sl_.live;
+    const std::vector<uint32_t>& ka = walls ? sl_.w_id : sl_.a;
+    const std::vector<uint32_t>& kb = walls ? sl_.w_wall : sl_.b;
+    const std::vector<History>& hs = walls ? sl_.w_hist : sl_.hist;
+    std::vector<uint32_t> live;
+    for (uint32_t k = 0; k < lv.size(); ++k)
+      if (lv[k]) live.push_back(k);
+    std::sort(live.begin(), live.end(), [&](uint32_t u, uint32_t v) {
+      return ka[u] != ka[v] ? ka[u] < ka[v] : kb[u] < kb[v];
+    });
+    for (uint32_t k : live) s.a.push_back(ka[k]), s.b.push_back(kb[k]), put(hs[k]);
     return s;
   }
 
@@ -235,40 +234,20 @@ class SimulationT final : public Simulation {
       });
     }
     energy_window_.clear();
-    if (walls) {
-      wc_.key_a = s.a, wc_.key_b = s.b, wc_.hist = std::move(hist);
-      prev_valid_ = false;  // the imported list is found by id at the next step
-    } else {  // carried into the slots by id key when the list is built at the next step
-      std::vector<uint32_t> order(n);
-      for (uint32_t k = 0; k < n; ++k) order[k] = k;
-      std::sort(order.begin(), order.end(), [&s](uint32_t u, uint32_t v) {
-        return s.a[u] != s.a[v] ? s.a[u] < s.a[v] : s.b[u] < s.b[v];
-      });
-      stash_a_.resize(n), stash_b_.resize(n), stash_hist_.resize(n);
-      for (size_t k = 0; k < n; ++k)
-        stash_a_[k] = s.a[order[k]], stash_b_[k] = s.b[order[k]], stash_hist_[k] = hist[order[k]];
-      stash_valid_ = true, nb_valid_ = false;
-    }
+    // Carried into the slots by id key when the list is built at the next step.
+    std::vector<uint32_t> order(n);
+    for (uint32_t k = 0; k < n; ++k) order[k] = k;
+    std::sort(order.begin(), order.end(), [&s](uint32_t u, uint32_t v) {
+      return s.a[u] != s.a[v] ? s.a[u] < s.a[v] : s.b[u] < s.b[v];
+    });
+    Stash& st = walls ? wall_stash_ : stash_;
+    st.a.resize(n), st.b.resize(n), st.hist.resize(n);
+    for (size_t k = 0; k < n; ++k)
+      st.a[k] = s.a[order[k]], st.b[k] = s.b[order[k]], st.hist[k] = hist[order[k]];
+    st.valid = true, nb_valid_ = false;
   }
 
  private:
-  // Wall contact list with history, double-buffered across steps.
-  struct Contacts {
-    std::vector<uint32_t> p, q;             // store index, wall index
-    std::vector<uint32_t> key_a, key_b;     // id keys of the current list (particle id, wall)
-    std::vector<History> hist;              // history of the current list
-    std::vector<uint32_t> old_a, old_b;     // keys of last step
-    std::vector<History> old_hist;          // history of last step
-    std::vector<double> f[3], c[3];         // force on p, and n x T (torque / radius)
-    std::vector<uint32_t> start;            // per particle: its first contact
-    std::vector<uint32_t> old_start;        // the same for last step's list (last step's indices)
-    HistoryMap map;                         // fallback lookup by id (after import_contacts)
-    std::vector<std::vector<uint32_t>> tl_p, tl_q;  // per-thread detection buffers
-    void rotate_buffers() {
-      key_a.swap(old_a), key_b.swap(old_b), hist.swap(old_hist), start.swap(old_start);
-    }
-  };
-
   // Pair slots: the neighbour list's pairs, each once, i = the lower id. A slot's history
   // is double-buffered (last step's in, this step's out), so a failed step leaves the last
   // completed one; it is meaningful only while the pair is in range (live).
@@ -293,7 +272,17 @@ class SimulationT final : public Simulation {
     // Per block, the row whose candidate search listed its first slot (ascending; then n):
     // rows [blk_row[b], blk_row[b + 1]) listed their pairs in block b or later ones.
     std::vector<uint32_t> blk_row;
-    void rotate_buffers() { hist.swap(old_hist), live.swap(old_live), blk.swap(old_blk); }
+    // Wall slots, listed with the pairs: row r's are [w_start[r], w_start[r + 1]), its walls
+    // in ascending index within range + skin at the build. Per slot: row, wall, particle id;
+    // history, in range and force as for the pairs (out of range: f = c = +0).
+    std::vector<uint32_t> w_start, w_row, w_wall, w_id;
+    std::vector<History> w_hist, w_old_hist;
+    std::vector<uint8_t> w_live, w_old_live;
+    std::vector<SlotForce> w_fc;
+    void rotate_buffers() {
+      hist.swap(old_hist), live.swap(old_live), blk.swap(old_blk);
+      w_hist.swap(w_old_hist), w_live.swap(w_old_live);
+    }
   };
   static constexpr uint32_t kDead = 0xffffffffu;  // cur_ of a removed particle's row
 
@@ -301,6 +290,7 @@ class SimulationT final : public Simulation {
   void kill_row(uint32_t row) {
     cur_[row] = kDead;
     for (uint32_t k = sl_.g_start[row]; k < sl_.g_start[row + 1]; ++k) sl_.live[sl_.g_list[k] >> 1] = 0;
+    for (uint32_t k = sl_.w_start[row]; k < sl_.w_start[row + 1]; ++k) sl_.w_live[k] = 0;
   }
 
   static double secs(Clock::time_point t0) {
@@ -326,8 +316,6 @@ class SimulationT final : public Simulation {
       st_.material[k] = s.material;
       st_.group[k] = s.group;
     }
-    prev_index_.assign(P.size(), -1);
-    prev_identity_ = false;
   }
 
   void setup_grid() {
@@ -421,7 +409,7 @@ class SimulationT final : public Simulation {
     cell_hist_.resize((blocked ? size_t(nmax) : 1) * nc);
     unsorted_.assign(size_t(nmax), 0);
     const bool rows = nb_valid_;
-    perm_.resize(n), prev_tmp_.resize(n);
+    perm_.resize(n);
     if (rows) row_tmp_.resize(n);
 #pragma omp parallel num_threads(nmax)
     {
@@ -461,14 +449,12 @@ class SimulationT final : public Simulation {
 #pragma omp for schedule(static)
         for (long k = 0; k < n; ++k) {
           const uint32_t o = perm_[k];
-          prev_tmp_[k] = prev_index_[o];
           if (rows) row_tmp_[k] = row_of_[o];
           cell_new_[k] = cell_[o];
         }
       }
     }
     if (!std::all_of(unsorted_.begin(), unsorted_.end(), [](char u) { return u == 0; })) {
-      prev_index_.swap(prev_tmp_), prev_identity_ = false;
       if (rows) row_of_.swap(row_tmp_), cur_valid_ = false;
       cell_.swap(cell_new_);
     }
@@ -476,35 +462,13 @@ class SimulationT final : public Simulation {
   }
 
   // ---- 2. detection ---------------------------------------------------------------------------
-  // Concatenates the per-thread lists in thread (= particle) order into C.p / C.q; the
-  // per-particle counts in C.start become offsets. Called inside a parallel region.
-  static void concat(Contacts& C, long n, int t, int nt, std::vector<size_t>& off) {
-#pragma omp single
-    {
-      off.assign(nt + 1, 0);
-      for (int k = 0; k < nt; ++k) off[k + 1] = off[k] + C.tl_p[k].size();
-      C.p.resize(off[nt]), C.q.resize(off[nt]);
-    }  // implicit barrier
-    std::copy(C.tl_p[t].begin(), C.tl_p[t].end(), C.p.begin() + off[t]);
-    std::copy(C.tl_q[t].begin(), C.tl_q[t].end(), C.q.begin() + off[t]);
-    // Offsets: each thread prefix-sums its own block, shifted by the block's first offset.
-    const long b = n * t / nt, e = n * (t + 1) / nt;
-    uint32_t acc = static_cast<uint32_t>(off[t]);
-    for (long p = b; p < e; ++p) {
-      const uint32_t c = C.start[p + 1];
-      C.start[p + 1] = acc + c;
-      acc += c;
-    }
-    if (t == 0) C.start[0] = 0;
-  }
-
   // Per cell, the walls that can reach a particle in it (conservative: every wall within
-  // r_max + range of the cell box). Walls never move, so this is built once.
+  // r_max + range + skin of the cell box). Walls never move, so this is built with the grid.
   void build_cell_walls() {
     const size_t nc = cell_start_.size() - 1, nw = spec_.walls.size();
     double rmax = 0;
     for (double r : st_.radius) rmax = std::max(rmax, r);
-    const double reach = rmax + range_ + 1e-12;
+    const double reach = (rmax + range_ + skin_) * (1.0 + 1e-12) + 1e-12;
     cell_walls_start_.assign(nc + 1, 0);
     cell_walls_.clear(), wall_cells_.clear();
     const long nx = ncell_[0], ny = ncell_[1];
@@ -542,11 +506,9 @@ class SimulationT final : public Simulation {
     return true;
   }
 
-  // The pair slots (rebuilt when needed) and this step's wall contacts, from each cell's wall
-  // list, in one parallel region.
+  // The pair and wall slots, rebuilt when needed; each row's store index now.
   void detect() {
     const long n = static_cast<long>(st_.size());
-    const int nt = omp_get_max_threads();
     // Valid while no particle has moved 0.45 skin since the build: a pair that was farther
     // apart than r_p + r_q + range + skin is then still farther than r_p + r_q + range.
     if (!nb_valid_ || 4.0 * max_disp2_ > 0.81 * skin_ * skin_) {
@@ -554,52 +516,10 @@ class SimulationT final : public Simulation {
       build_neighbours();
       times_.neighbour_build += secs(t0);
     }
-    const bool set_cur = !cur_valid_;
-    if (set_cur) slot_cur_valid_ = false;
-    wc_.tl_p.resize(nt), wc_.tl_q.resize(nt), wc_.start.resize(n + 1);
-    const double range = range_;
-#pragma omp parallel num_threads(nt)
-    {
-      const int t = omp_get_thread_num(), nt = omp_get_num_threads();  // the team may be smaller
-      const long b = n * t / nt, e = n * (t + 1) / nt;
-      if (set_cur) {  // by row: this step's store index (removed rows stay kDead)
-#pragma omp for schedule(static)
-        for (long k = 0; k < n; ++k) cur_[row_of_[k]] = uint32_t(k);
-      }
-      // The append buffers are moved onto this thread's stack for the loop: the vector objects
-      // in tl_p/tl_q sit side by side, and every push_back writes the end pointer, so two
-      // threads appending through them share (and bounce) one cache line.
-      std::vector<uint32_t> wp, wq;
-      wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
-      wp.clear(), wq.clear();
-      // Only the cells within a wall's reach hold candidates, and the store is in cell order
-      // (cell c's particles are [cell_start_[c], cell_start_[c + 1])): walking those cells in
-      // ascending order visits their particles in ascending store index, as a walk of every
-      // particle would, and the others get no wall contact.
-      std::fill(wc_.start.begin() + b + 1, wc_.start.begin() + e + 1, 0u);
-      // This thread's block [b, e): from the first wall cell ending after b to the first
-      // starting at or after e (cell_start_ ascends with c).
-      auto wc = std::partition_point(wall_cells_.begin(), wall_cells_.end(),
-                                     [&](uint32_t c) { return long(cell_start_[c + 1]) <= b; });
-      for (; wc != wall_cells_.end() && long(cell_start_[*wc]) < e; ++wc) {
-        const uint32_t c = *wc;
-        const long p0 = std::max<long>(cell_start_[c], b), p1 = std::min<long>(cell_start_[c + 1], e);
-        for (long p = p0; p < p1; ++p) {
-          uint32_t wcnt = 0;
-          for (uint32_t s = cell_walls_start_[c]; s < cell_walls_start_[c + 1]; ++s) {
-            const uint32_t w = cell_walls_[s];
-            if (!wall_on_[w]) continue;
-            double ov;
-            Vec3 nrm;
-            wall_geometry(p, spec_.walls[w], ov, nrm);
-            if (ov > -range) wp.push_back(uint32_t(p)), wq.push_back(w), ++wcnt;
-          }
-          wc_.start[p + 1] = wcnt;
-        }
-      }
-      wp.swap(wc_.tl_p[t]), wq.swap(wc_.tl_q[t]);
-#pragma omp barrier
-      concat(wc_, n, t, nt, off_w_);
+    if (!cur_valid_) {  // by row: this step's store index (removed rows stay kDead)
+      slot_cur_valid_ = false;
+#pragma omp parallel for schedule(static)
+      for (long k = 0; k < n; ++k) cur_[row_of_[k]] = uint32_t(k);
     }
     cur_valid_ = true;
   }
@@ -663,10 +583,10 @@ class SimulationT final : public Simulation {
     }
     nb_tl_.resize(size_t(team));  // a smaller team left the others' lists stale
     // The source of the history: an imported list, else last step's slots.
-    const bool from_stash = stash_valid_;
-    const std::vector<uint32_t>& src_a = from_stash ? stash_a_ : sl_.a;
-    const std::vector<uint32_t>& src_b = from_stash ? stash_b_ : sl_.b;
-    const std::vector<History>& src_h = from_stash ? stash_hist_ : sl_.old_hist;
+    const bool from_stash = stash_.valid;
+    const std::vector<uint32_t>& src_a = from_stash ? stash_.a : sl_.a;
+    const std::vector<uint32_t>& src_b = from_stash ? stash_.b : sl_.b;
+    const std::vector<History>& src_h = from_stash ? stash_.hist : sl_.old_hist;
     uint32_t n_ids = 0;
     for (uint32_t a : src_a) n_ids = std::max(n_ids, a + 1);
     HistoryMap src;
@@ -725,15 +645,55 @@ class SimulationT final : public Simulation {
             std::swap(S.g_list[v - 1], S.g_list[v]);
     }
     for (size_t s = 0; s < m; ++s) S.old_blk[s / kBlock] += S.old_live[s];
+    build_wall_slots(S);
     // The old slots (and a consumed stash) stay until the step completes: a failed step
     // restores them (step_once).
     prev_sl_ = std::move(sl_);
     sl_ = std::move(S);
-    stash_consumed_ = stash_valid_;
-    stash_valid_ = false;
+    for (Stash* st : {&stash_, &wall_stash_}) st->consumed = st->valid, st->valid = false;
     rebuilt_ = true;
     nb_valid_ = true, cur_valid_ = true, slot_cur_valid_ = true;
     ++times_.neighbour_builds;
+  }
+
+  // S's wall slots: per row (= store index now), the walls of its cell's list (ascending)
+  // within range + skin, a superset of the step's test (range) until the list's next build
+  // (walls do not move, and a particle's distance to a plane or plate changes by at most its
+  // displacement); history by key (id, wall) from an imported list, else last step's slots.
+  // Serial: a few particles near walls, once per build.
+  void build_wall_slots(Slots& S) {
+    const long n = static_cast<long>(st_.size());
+    const double range_skin = (range_ + skin_) * (1.0 + 1e-12) + 1e-12 * rmax_;
+    S.w_start.assign(size_t(n) + 1, 0);
+    S.w_row.clear(), S.w_wall.clear(), S.w_id.clear();
+    for (const uint32_t c : wall_cells_)
+      for (uint32_t p = cell_start_[c]; p < cell_start_[c + 1]; ++p) {
+        for (uint32_t k = cell_walls_start_[c]; k < cell_walls_start_[c + 1]; ++k) {
+          const uint32_t w = cell_walls_[k];
+          double ov;
+          Vec3 nrm;
+          wall_geometry(p, spec_.walls[w], ov, nrm);
+          if (ov > -range_skin) S.w_row.push_back(p), S.w_wall.push_back(w), S.w_id.push_back(st_.id[p]);
+        }
+        S.w_start[p + 1] = uint32_t(S.w_row.size());
+      }
+    for (long p = 0; p < n; ++p) S.w_start[p + 1] = std::max(S.w_start[p + 1], S.w_start[p]);
+    const size_t m = S.w_row.size();
+    S.w_hist.resize(m), S.w_old_hist.resize(m), S.w_live.assign(m, 0), S.w_old_live.assign(m, 0);
+    S.w_fc.resize(m);
+    const bool from_stash = wall_stash_.valid;
+    const std::vector<uint32_t>& src_a = from_stash ? wall_stash_.a : sl_.w_id;
+    const std::vector<uint32_t>& src_b = from_stash ? wall_stash_.b : sl_.w_wall;
+    const std::vector<History>& src_h = from_stash ? wall_stash_.hist : sl_.w_old_hist;
+    uint32_t n_ids = 0;
+    for (uint32_t a : src_a) n_ids = std::max(n_ids, a + 1);
+    HistoryMap src;
+    src.build(src_a, src_b, n_ids);
+    for (size_t k = 0; k < m; ++k) {
+      const int64_t old = src.find(S.w_id[k], S.w_wall[k]);
+      if (old >= 0 && (from_stash || sl_.w_old_live[size_t(old)]))
+        S.w_old_hist[k] = src_h[size_t(old)], S.w_old_live[k] = 1;
+    }
   }
 
   // Closest-point geometry of particle p against wall w: overlap and the unit normal from
@@ -760,25 +720,6 @@ class SimulationT final : public Simulation {
   }
 
   // ---- 3+4. forces ------------------------------------------------------------------------
-  static void resize_slots(Contacts& C, size_t m) {
-    C.key_a.resize(m), C.key_b.resize(m), C.hist.resize(m);
-    for (int d = 0; d < 3; ++d) C.f[d].resize(m), C.c[d].resize(m);
-  }
-
-  // Last step's slot of wall contact (a, w), now contact k of particle p: it was listed under
-  // p's index in last step's store. First guess: the same rank in that range as k has in p's
-  // (right while p's earlier contacts persist), which spares the scan and its mispredicted exit.
-  int64_t find_old_wall(const Contacts& C, uint32_t k, uint32_t p, uint32_t a, uint32_t w) const {
-    const int64_t pp = prev_index_[p];
-    if (pp < 0) return -1;
-    const uint32_t s0 = C.old_start[pp], s1 = C.old_start[pp + 1];
-    const uint32_t g = s0 + (k - C.start[p]);
-    if (g < s1 && C.old_b[g] == w && C.old_a[g] == a) return g;
-    for (uint32_t u = s0; u < s1; ++u)
-      if (C.old_b[u] == w && C.old_a[u] == a) return u;
-    return -1;
-  }
-
   // Worksharing loops, called inside one parallel region; active and over (contacts whose
   // overlap exceeds stability.max_overlap_fraction of the smaller radius, tested without a
   // division) are the calling thread's reduction copies.
@@ -1040,21 +981,27 @@ class SimulationT final : public Simulation {
     }
   }
 
+  // The wall slots: in range when the wall is on and the gap is below range; the law with last
+  // step's history where the slot was in range then. A row with one in range is touched.
   void wall_forces(size_t& active, size_t& over) {
-    Contacts& C = wc_;
-    const long m = static_cast<long>(C.p.size());
+    Slots& S = sl_;
+    const long m = static_cast<long>(S.w_row.size());
     const size_t nw = spec_.walls.size();
-    const double dt = dt_, lim = spec_.max_overlap_fraction;
+    const double dt = dt_, lim = spec_.max_overlap_fraction, range = range_;
+    uint8_t* __restrict Touch = row_touch_[size_t(omp_get_thread_num())].data();
 #pragma omp for schedule(static) nowait
     for (long k = 0; k < m; ++k) {
-      const uint32_t p = C.p[k], w = C.q[k];
-      const uint32_t a = st_.id[p];
-      C.key_a[k] = a, C.key_b[k] = w;
-      const int64_t old = prev_valid_ ? find_old_wall(C, uint32_t(k), p, a, w) : C.map.find(a, w);
-      History& h = C.hist[k];
-      h = old >= 0 ? C.old_hist[old] : History{};
+      const uint32_t row = S.w_row[k], w = S.w_wall[k], p = cur_[row];
       physics::ContactGeom g;
-      wall_geometry(p, spec_.walls[w], g.overlap, g.n);
+      bool in = p != kDead && wall_on_[w];
+      if (in) wall_geometry(p, spec_.walls[w], g.overlap, g.n), in = g.overlap > -range;
+      S.w_live[k] = in;
+      if (!in) {
+        S.w_fc[k] = SlotForce{};
+        continue;
+      }
+      History& h = S.w_hist[k];
+      h = S.w_old_live[k] ? S.w_old_hist[k] : History{};
       const double r = st_.radius[p];
       g.Rstar = r;
       g.mstar = st_.mass[p];
@@ -1068,8 +1015,11 @@ class SimulationT final : public Simulation {
           Law::compute(pw_params_[st_.material[p] * nw + w], g, h);
       active += res.active;
       over += g.overlap > lim * r;
+      Touch[row] = 1;
       const Vec3 cvec = g.n.cross(res.tang);
-      for (int e = 0; e < 3; ++e) C.f[e][k] = res.force[e], C.c[e][k] = cvec[e];
+      for (int e = 0; e < Dim; ++e) S.w_fc[k].f[e] = res.force[e];
+      if constexpr (Dim == 2) S.w_fc[k].c[0] = cvec[2];
+      else for (int e = 0; e < 3; ++e) S.w_fc[k].c[e] = cvec[e];
     }
   }
 
@@ -1085,14 +1035,18 @@ class SimulationT final : public Simulation {
         << lim << ": the time step is too large for this contact, or the impact too violent";
       throw RunError(m.str());
     };
-    if (walls) {
-      for (size_t k = 0; k < wc_.p.size(); ++k) {
-        const uint32_t p = wc_.p[k], w = wc_.q[k];
-        double ov;
-        Vec3 nrm;
-        wall_geometry(p, spec_.walls[w], ov, nrm);
-        if (ov > lim * st_.radius[p])  // the test of wall_forces
-          fail(ov, st_.radius[p], st_.id[p], "wall '" + spec_.walls[w].name + "'");
+    if (walls) {  // the first in store order, then wall order
+      for (size_t p = 0; p < st_.size(); ++p) {
+        const uint32_t row = row_of_[p];
+        for (uint32_t k = sl_.w_start[row]; k < sl_.w_start[row + 1]; ++k) {
+          if (!sl_.w_live[k]) continue;
+          const uint32_t w = sl_.w_wall[k];
+          double ov;
+          Vec3 nrm;
+          wall_geometry(long(p), spec_.walls[w], ov, nrm);
+          if (ov > lim * st_.radius[p])  // the test of wall_forces
+            fail(ov, st_.radius[p], st_.id[p], "wall '" + spec_.walls[w].name + "'");
+        }
       }
     } else {
       int64_t worst = -1;
@@ -1155,14 +1109,18 @@ class SimulationT final : public Simulation {
         e.contacts += u, e.contacts_abs += std::abs(u);
       }
     }
-    for (size_t k = 0; k < wc_.p.size(); ++k) {
-      const uint32_t p = wc_.p[k], w = wc_.q[k];
-      if (!wall_on_[w]) continue;
-      physics::ContactGeom g2;
-      wall_geometry(p, spec_.walls[w], g2.overlap, g2.n);
-      g2.Rstar = st_.radius[p], g2.mstar = st_.mass[p], g2.dt = dt_, g2.planar = Dim == 2;
-      const double u = Law::energy(pw_params_[st_.material[p] * nw + w], g2, wc_.hist[k]);
-      e.contacts += u, e.contacts_abs += std::abs(u);
+    // Walls by store index, then wall index.
+    for (size_t p = 0; p < st_.size(); ++p) {
+      const uint32_t row = row_of_[p];
+      for (uint32_t k = sl_.w_start[row]; k < sl_.w_start[row + 1]; ++k) {
+        if (!sl_.w_live[k]) continue;
+        const uint32_t w = sl_.w_wall[k];
+        physics::ContactGeom g2;
+        wall_geometry(long(p), spec_.walls[w], g2.overlap, g2.n);
+        g2.Rstar = st_.radius[p], g2.mstar = st_.mass[p], g2.dt = dt_, g2.planar = Dim == 2;
+        const double u = Law::energy(pw_params_[st_.material[p] * nw + w], g2, sl_.w_hist[k]);
+        e.contacts += u, e.contacts_abs += std::abs(u);
+      }
     }
     return e;
   }
@@ -1282,9 +1240,8 @@ class SimulationT final : public Simulation {
     const double* __restrict mass = st_.mass.data();
     const double* __restrict radius = st_.radius.data();
     const uint32_t* __restrict row_of = row_of_.data();
-    const uint32_t* __restrict wstart = wc_.start.data();
-    const double* __restrict wf[3] = {wc_.f[0].data(), wc_.f[1].data(), wc_.f[2].data()};
-    const double* __restrict wcp[3] = {wc_.c[0].data(), wc_.c[1].data(), wc_.c[2].data()};
+    const uint32_t* __restrict wstart = sl_.w_start.data();
+    const SlotForce* __restrict wfc = sl_.w_fc.data();
     double* __restrict fo[3] = {st_.fx.data(), st_.fy.data(), st_.fz.data()};
     double* __restrict to[3] = {st_.tx.data(), st_.ty.data(), st_.tz.data()};
     const double g[3] = {spec_.gravity[0], spec_.gravity[1], spec_.gravity[2]};
@@ -1301,7 +1258,7 @@ class SimulationT final : public Simulation {
           const uint32_t r0 = row_of[p], r1 = row_of[p + 1];
           bool busy = (touch0[r0] | touch1[r0] | touch0[r1] | touch1[r1]) != 0;
           for (int u = 2; u < tn; ++u) busy |= (row_touch_[size_t(u)][r0] | row_touch_[size_t(u)][r1]) != 0;
-          if (!busy && wstart[p] == wstart[p + 2]) {
+          if (!busy) {
             const __m128d m = _mm_loadu_pd(mass + p);
             const __m128d fx = _mm_add_pd(_mm_mul_pd(m, g0), zero), fy = _mm_add_pd(_mm_mul_pd(m, g1), zero);
             _mm_storeu_pd(fo[0] + p, fx), _mm_storeu_pd(fo[1] + p, fy), _mm_storeu_pd(to[2] + p, zero);
@@ -1321,8 +1278,8 @@ class SimulationT final : public Simulation {
       // Pairs in ascending partner id, branch-free: a slot out of range adds +0 (its fc in
       // quasi-2D, zero_fc in 3D, where its fc is stale), and adding +-0 changes no sum
       // here (F and T start from m g + 0 and 0, never -0, and a sum is -0 only if both terms
-      // are), so a row without a pair in range skips them all (half the particles early in
-      // the discharge, 98% late). j's side adds -f, negated by its sign bit (exact).
+      // are), so a row without a pair or wall in range skips them all (half the particles early
+      // in the discharge, 98% late). j's side adds -f, negated by its sign bit (exact).
       const uint32_t row = row_of[p];
       bool any = touch0[row] | touch1[row];
       for (int u = 2; u < tn; ++u) any |= row_touch_[size_t(u)][row] != 0;
@@ -1348,10 +1305,11 @@ class SimulationT final : public Simulation {
               F[c] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[c]) ^ neg);
             for (int c = t0; c < 3; ++c) T[c] += r * sf.c[c - t0];
           }
-      }
-      for (uint32_t k = wstart[p]; k < wstart[p + 1]; ++k) {
-        for (int c = f0; c < f1; ++c) F[c] += wf[c][k];
-        for (int c = t0; c < 3; ++c) T[c] += r * wcp[c][k];
+        // Then the walls, in wall order (out of range: +0).
+        for (uint32_t k = wstart[row]; k < wstart[row + 1]; ++k) {
+          for (int c = f0; c < f1; ++c) F[c] += wfc[k].f[c];
+          for (int c = t0; c < 3; ++c) T[c] += r * wfc[k].c[c - t0];
+        }
       }
       for (int c = f0; c < f1; ++c) fo[c][p] = F[c];
       for (int c = t0; c < 3; ++c) to[c][p] = T[c];
@@ -1377,16 +1335,13 @@ class SimulationT final : public Simulation {
   }
 
   void step_once() {
-    if (prev_index_.size() != st_.size())
-      prev_index_.assign(st_.size(), -1), prev_valid_ = false, prev_identity_ = false;
     auto t0 = Clock::now();
     sort_by_cell();
     times_.sort += secs(t0);
 
     t0 = Clock::now();
     sl_.rotate_buffers();
-    wc_.rotate_buffers();
-    rebuilt_ = stash_consumed_ = false;
+    rebuilt_ = stash_.consumed = wall_stash_.consumed = false;
     try {
       forces_and_motion(t0);
     } catch (const RunError&) {
@@ -1398,30 +1353,18 @@ class SimulationT final : public Simulation {
       if (rebuilt_) {
         sl_ = std::move(prev_sl_);
         nb_valid_ = false;
-        stash_valid_ = stash_consumed_;
+        for (Stash* st : {&stash_, &wall_stash_}) st->valid = st->consumed;
       }
       sl_.rotate_buffers();
-      wc_.rotate_buffers();
-      prev_valid_ = false;
       cells_valid_ = false;
       throw;
     }
     if (rebuilt_) {
       spare_ = std::move(prev_sl_);
       prev_sl_ = Slots{};
-      if (stash_consumed_) stash_a_.clear(), stash_b_.clear(), stash_hist_.clear();
+      for (Stash* st : {&stash_, &wall_stash_})
+        if (st->consumed) st->a.clear(), st->b.clear(), st->hist.clear();
     }
-    // This step's list is next step's "old" list, in today's store order: prev_index_ becomes
-    // the identity (it is one already unless the store was reordered or resized).
-    if (!prev_identity_ || prev_index_.size() != st_.size()) {
-      prev_index_.resize(st_.size());
-      for (size_t k = 0; k < prev_index_.size(); ++k) prev_index_[k] = int64_t(k);
-      prev_identity_ = true;
-    }
-#ifndef NDEBUG
-    for (size_t k = 0; k < prev_index_.size(); ++k) assert(prev_index_[k] == int64_t(k));
-#endif
-    prev_valid_ = true;
     ++step_;
     time_ = static_cast<double>(step_) * dt_;
     // Every interval steps, and right away when there is no baseline (start, after a reset).
@@ -1431,16 +1374,10 @@ class SimulationT final : public Simulation {
   }
 
   void forces_and_motion(Clock::time_point t0) {
-    if (!prev_valid_) {  // ids bound the map (particles_mut may have added some)
-      uint32_t n_ids = 0;
-      for (uint32_t id : wc_.old_a) n_ids = std::max(n_ids, id + 1);
-      wc_.map.build(wc_.old_a, wc_.old_b, n_ids);
-    }
     detect();
     times_.detect += secs(t0);
 
     t0 = Clock::now();
-    resize_slots(wc_, wc_.p.size());
     size_t ap = 0, aw = 0;
     size_t over_p = 0, over_w = 0;
     row_touch_.resize(size_t(omp_get_max_threads()));
@@ -1475,12 +1412,18 @@ class SimulationT final : public Simulation {
   // neighbour list (detect, build_neighbours)
   double skin_ = 0;                      // m; 0: rebuilt whenever a particle moved
   Slots sl_;                             // its pairs
-  std::vector<uint32_t> stash_a_, stash_b_;  // an imported pair list, until the next build
-  std::vector<History> stash_hist_;
-  bool stash_valid_ = false;
+  // An imported contact list (keys a < b for pairs; particle id, wall for walls), until the
+  // next build carries it into the slots; consumed: by this step's build (a failed step
+  // restores it).
+  struct Stash {
+    std::vector<uint32_t> a, b;
+    std::vector<History> hist;
+    bool valid = false, consumed = false;
+  };
+  Stash stash_, wall_stash_;
   Slots prev_sl_;              // the slots before this step's rebuild, until it completes
   Slots spare_;                // then their buffers, for the next rebuild
-  bool rebuilt_ = false, stash_consumed_ = false;  // this step rebuilt the list / from the stash
+  bool rebuilt_ = false;       // this step rebuilt the list
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
   std::vector<std::vector<uint8_t>> row_touch_;  // per thread, by row: a pair in range this step
@@ -1508,16 +1451,7 @@ class SimulationT final : public Simulation {
   std::vector<char> unsorted_;           // sort: per thread block, out of cell order
   std::vector<uint32_t> cell_walls_start_, cell_walls_;  // per cell: walls within reach
   std::vector<uint32_t> wall_cells_;     // the cells with a wall within reach, ascending
-  std::vector<size_t> off_w_;
-  // prev_index_[p]: the store index particle p had when last step's wall contacts were listed
-  // (-1: not present). Composed through sorts and removals; lets the wall history look in
-  // last step's per-particle ranges instead of building an id index every step.
-  std::vector<int64_t> prev_index_, prev_tmp_;
-  bool prev_identity_ = false;  // prev_index_[k] = k for every k
-  bool prev_valid_ = false;
   bool cells_valid_ = false;
-  // wall contacts
-  Contacts wc_;
   size_t active_pairs_ = 0, active_walls_ = 0;
   PhaseTimes times_;
   struct EnergySample {

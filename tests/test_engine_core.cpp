@@ -134,8 +134,10 @@ std::string moving_box_digest(int dim, double skin, int threads, uint64_t steps,
   s.neighbour_skin_fraction = skin;
   if (jkr) s.normal_law = "jkr", s.tangential_law = "thornton_adhesive", s.materials[0].surface_energy = 0.5;
   auto sim = make_simulation(s);
-  double contact_steps = 0;  // the collisions exercise the detection
-  auto count = [&](const Simulation& m) { return contact_steps += m.pair_contact_count(), true; };
+  double contact_steps = 0, wall_steps = 0;  // the collisions exercise the detection
+  auto count = [&](const Simulation& m) {
+    return contact_steps += m.pair_contact_count(), wall_steps += m.wall_contact_count(), true;
+  };
   if (removal) {
     sim->run(steps / 2, count);
     std::vector<char> keep(sim->particles().size(), 1);
@@ -146,6 +148,7 @@ std::string moving_box_digest(int dim, double skin, int threads, uint64_t steps,
     sim->run(steps, count);
   }
   EXPECT_GT(contact_steps, 0.01 * double(steps * s.particles.size()));
+  EXPECT_GT(wall_steps, 0.2 * double(steps));  // the wall slots too
   if (skin > 0) {
     EXPECT_GT(sim->phase_times().neighbour_builds, skin < 0.1 ? 20u : 1u);
   }
