@@ -1160,7 +1160,18 @@ class SimulationT final : public Simulation {
   // ---- 5+6. gather and integrate (paper eq. 1-4, central differences as in TRUBAL) --------
   // v^{n+1/2} = [v^{n-1/2}(1 - c dt/2) + (F/m) dt] / (1 + c dt/2), x^{n+1} = x^n + v^{n+1/2} dt;
   // c = damping (1/s) or beta/m (Absolute); likewise for spin with I.
-  void gather_integrate() {
+  // Before the step's parallel region: what the passes need (prepare_motion); inside it, each
+  // thread's share of both passes (move_particles); after it, the threads' results merged and
+  // checked (finish_motion).
+  struct alignas(64) TeamResult {  // per thread, a cache line apart
+    long bad_force;                // first particle with a non-finite force in its chunks
+    IntegrateAcc acc;
+  };
+  struct MotionSetup {
+    bool check_inert;
+    ScanGrid SG;
+  };
+  MotionSetup prepare_motion() {
     const long n = static_cast<long>(st_.size());
     // Quasi-2D: the passes write only the in-plane fields. f_z, t_x, t_y are zero (as
     // load_particles sets them; after particles_mut they are zeroed here); v_z, w_x, w_y are
@@ -1170,45 +1181,51 @@ class SimulationT final : public Simulation {
       for (auto* f : {&st_.fz, &st_.tx, &st_.ty}) std::fill(f->begin(), f->end(), 0.0);
     // The next step's sort scan (scan_cell) on the new positions, while they are in registers.
     cell_new_.resize(n);
-    const ScanGrid SG = scan_grid(nb_valid_, cells_valid_ && cell_.size() == size_t(n));
-    long bad_force = n, bad = n;  // first particle with a non-finite force / result
-    long sbad = n;
-    int schanged = 0;
-    double sd2 = 0;
+    pos_lo_valid_ = false;  // pass 2 moves particles even when it then throws
+    team_.resize(size_t(omp_get_max_threads()));
+    return {check_inert, scan_grid(nb_valid_, cells_valid_ && cell_.size() == size_t(n))};
+  }
+
+  // Both passes in the chunks of split_work (whole pairs, for the two-lane kernels), each
+  // thread's share the same contiguous run in both (ChunkQueue: the rest stolen by a thread
+  // done with its own); min, | and max are exact in any order. Results in team_ (no lock: a
+  // critical section's hand-over between cores cost more than the merge).
+  void move_particles(int t, int nt, const MotionSetup& M) {
+    const long n = static_cast<long>(st_.size());
     constexpr double inf = std::numeric_limits<double>::infinity();
-    double lo[3] = {inf, inf, inf};  // the new positions' minimum per axis
-    pos_lo_valid_ = false;           // pass 2 moves particles even when it then throws
-    // Both passes in the chunks of split_work (whole pairs, for the two-lane kernels), each
-    // thread's share the same contiguous run in both (ChunkQueue: the rest stolen by a thread
-    // done with its own); min, | and max are exact in any order.
     auto chunk = [this](long c, long& b, long& e) { b = move_chunk_[size_t(c)], e = move_chunk_[size_t(c) + 1]; };
-#pragma omp parallel
-    {
-      const int t = omp_get_thread_num();
-      // Pass 1: forces and torques. All are checked before any particle moves, so a
-      // non-finite force leaves the last completed step intact.
-      long bf = n;
-      for (long c = gather_queue_.next(t), b, e; c >= 0; c = gather_queue_.next(t))
-        chunk(c, b, e), bf = std::min(bf, gather_block(b, e));
-#pragma omp critical(granaria_gather)
-      bad_force = std::min(bad_force, bf);
+    // Pass 1: forces and torques. All are checked before any particle moves, so a
+    // non-finite force leaves the last completed step intact.
+    long bf = n;
+    for (long c = gather_queue_.next(t), b, e; c >= 0; c = gather_queue_.next(t))
+      chunk(c, b, e), bf = std::min(bf, gather_block(b, e));
+    team_[size_t(t)].bad_force = bf;
 #pragma omp barrier
-      if (bad_force == n) {  // every thread sees the same bad_force
-        // Pass 2: integrate and scan.
-        IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
-        for (long c = integrate_queue_.next(t), b, e; c >= 0; c = integrate_queue_.next(t))
-          chunk(c, b, e), integrate_block(b, e, SG, check_inert, A);
-#pragma omp critical(granaria_integrate)
-        {
-          bad = std::min(bad, A.bad), sbad = std::min(sbad, A.sbad), schanged |= A.changed;
-          sd2 = std::max(sd2, A.d2);
-          for (int d = 0; d < 3; ++d) lo[d] = std::min(lo[d], A.lo[d]);
-        }
-      }
+    long bad_force = n;  // the same for every thread
+    for (int u = 0; u < nt; ++u) bad_force = std::min(bad_force, team_[size_t(u)].bad_force);
+    // Pass 2: integrate and scan.
+    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+    if (bad_force == n)
+      for (long c = integrate_queue_.next(t), b, e; c >= 0; c = integrate_queue_.next(t))
+        chunk(c, b, e), integrate_block(b, e, M.SG, M.check_inert, A);
+    team_[size_t(t)].acc = A;
+  }
+
+  void finish_motion(int nt) {
+    const long n = static_cast<long>(st_.size());
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    long bad_force = n;
+    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+    for (int u = 0; u < nt; ++u) {
+      const TeamResult& r = team_[size_t(u)];
+      bad_force = std::min(bad_force, r.bad_force);
+      A.bad = std::min(A.bad, r.acc.bad), A.sbad = std::min(A.sbad, r.acc.sbad);
+      A.changed |= r.acc.changed, A.d2 = std::max(A.d2, r.acc.d2);
+      for (int d = 0; d < 3; ++d) A.lo[d] = std::min(A.lo[d], r.acc.lo[d]);
     }
-    if (bad_force == n && bad == n) {
-      scan_ = {true, schanged, sbad, sd2}, planar_clean_ = true;
-      for (int d = 0; d < 3; ++d) pos_lo_[d] = lo[d];
+    if (bad_force == n && A.bad == n) {
+      scan_ = {true, A.changed, A.sbad, A.d2}, planar_clean_ = true;
+      for (int d = 0; d < 3; ++d) pos_lo_[d] = A.lo[d];
       pos_lo_valid_ = true;
     }
     if (bad_force < n) {
@@ -1218,7 +1235,7 @@ class SimulationT final : public Simulation {
         std::fill(f->begin(), f->end(), 0.0);
       throw RunError(msg);
     }
-    if (bad < n) throw RunError(non_finite_message(bad));
+    if (A.bad < n) throw RunError(non_finite_message(A.bad));
   }
 
   // Pass 1 on the store indices [b, e): each particle's force and torque. Returns the first
@@ -1377,25 +1394,36 @@ class SimulationT final : public Simulation {
     detect();
     times_.detect += secs(t0);
 
+    // Forces, then gather and integration, in one parallel region: a fork and join cost 3 us
+    // on this VM, a barrier 1.5 (empty regions, 2 threads).
     t0 = Clock::now();
     size_t ap = 0, aw = 0;
     size_t over_p = 0, over_w = 0;
     row_touch_.resize(size_t(omp_get_max_threads()));
     split_work(omp_get_max_threads());
+    const MotionSetup M = prepare_motion();
+    std::atomic<size_t> over_all{0};
+    Clock::time_point t1;
+    int team = 1;
 #pragma omp parallel reduction(+ : ap, aw, over_p, over_w)
     {
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
       pair_forces(ap, over_p);
       wall_forces(aw, over_w);
+      if (over_p + over_w > 0) over_all.fetch_add(over_p + over_w, std::memory_order_relaxed);
+      // Every force is in before the gather reads it; a contact past the overlap limit stops
+      // the step here, before any particle moves.
+#pragma omp barrier
+      if (t == 0) t1 = Clock::now(), team = nt;
+      if (over_all.load(std::memory_order_relaxed) == 0) move_particles(t, nt, M);
     }
     slot_cur_valid_ = true;  // pair_forces refreshed ci, cj
     active_pairs_ = ap, active_walls_ = aw;
     if (over_p > 0) overlap_error(false);
     if (over_w > 0) overlap_error(true);
-    times_.forces += secs(t0);
-
-    t0 = Clock::now();
-    gather_integrate();
-    times_.gather_integrate += secs(t0);
+    times_.forces += std::chrono::duration<double>(t1 - t0).count();
+    finish_motion(team);
+    times_.gather_integrate += secs(t1);
   }
 
   SceneSpec spec_;
@@ -1432,6 +1460,7 @@ class SimulationT final : public Simulation {
   std::vector<long> share_blk_, share_chunk_, pair_chunk_;
   std::vector<long> move_share_, move_chunk_;  // the particles': first chunk, chunks' first index
   ChunkQueue pair_queue_, gather_queue_, integrate_queue_;
+  std::vector<TeamResult> team_;  // move_particles' results per thread
   std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row
   std::vector<uint32_t> cur_;            // by row: store index now (kDead if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build

@@ -150,8 +150,8 @@ int run_bench(const BenchOptions& opt) {
       return 1;
     }
   }
-  std::printf("phases: sort = cell sort + permutation; detect = neighbour-list builds + wall "
-              "detection; forces = pair range tests + contact laws (history in place); integ = gather + integration; "
+  std::printf("phases: sort = cell sort + permutation; detect = neighbour-list builds (pair and wall "
+              "slots); forces = pair and wall range tests + contact laws (history in place); integ = gather + integration; "
               "ns/contact = forces phase x threads / active contact-steps; nblist = neighbour-list builds "
               "in the run (contact.neighbour_skin_fraction)\n");
   return 0;
