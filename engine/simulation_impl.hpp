@@ -3,9 +3,9 @@
 //   1. sort the store by cell (stable counting sort, one permutation for every field)
 //   2. pair slots: the neighbour list (pairs within reach + skin over the half stencil of
 //      cells), each pair once, holding the pair's history; rebuilt when a particle has moved
-//      0.45 skin, the history carried to the new slots by id key. Wall contacts are detected
-//      from each cell's wall list every step, their history found by id key.
-//   3+4. per slot in range and per wall contact: the law, last step's history in, this step's out
+//      0.45 skin, the history carried to the new slots by id key; with them, each particle's
+//      wall slots (the walls within range + skin, from its cell's wall list)
+//   3+4. per pair or wall slot in range: the law, last step's history in, this step's out
 //   5+6. per particle: gather its contacts (pairs by ascending partner id, then walls in wall
 //      order), integrate paper eq. 1-4, and scan the new position for the next step's sort
 //      (cell, domain test, displacement since the list build)
@@ -814,7 +814,7 @@ class SimulationT final : public Simulation {
     uint8_t* __restrict Live = S.live.data();
     SlotForce* __restrict Fc = S.fc.data();
     const bool refresh = !slot_cur_valid_;  // cur_ changed: ci, cj follow it
-    // Rows with a pair in range, one array per thread (a shared one would have both threads
+    // Rows with a pair (or, set by wall_forces, a wall) in range, one array per thread (a shared one would have both threads
     // storing into the same cache lines for every contact); the gather ORs them.
     std::vector<uint8_t>& mine = row_touch_[size_t(omp_get_thread_num())];
     mine.assign(S.g_start.size() - 1, 0);
@@ -1174,14 +1174,12 @@ class SimulationT final : public Simulation {
   MotionSetup prepare_motion() {
     const long n = static_cast<long>(st_.size());
     // Quasi-2D: the passes write only the in-plane fields. f_z, t_x, t_y are zero (as
-    // load_particles sets them; after particles_mut they are zeroed here); v_z, w_x, w_y are
-    // not integrated, so they stay finite once checked (after particles_mut, below).
+    // load_particles sets them; after particles_mut finish_motion zeroes them); v_z, w_x, w_y
+    // are not integrated, so they stay finite once checked (check_inert, after particles_mut).
+    // Nothing here changes the state: a step stopped by the overlap limit leaves it as it was.
     const bool check_inert = Dim == 2 && !planar_clean_;
-    if (check_inert)
-      for (auto* f : {&st_.fz, &st_.tx, &st_.ty}) std::fill(f->begin(), f->end(), 0.0);
     // The next step's sort scan (scan_cell) on the new positions, while they are in registers.
     cell_new_.resize(n);
-    pos_lo_valid_ = false;  // pass 2 moves particles even when it then throws
     team_.resize(size_t(omp_get_max_threads()));
     return {check_inert, scan_grid(nb_valid_, cells_valid_ && cell_.size() == size_t(n))};
   }
@@ -1211,8 +1209,13 @@ class SimulationT final : public Simulation {
     team_[size_t(t)].acc = A;
   }
 
-  void finish_motion(int nt) {
+  void finish_motion(int nt, const MotionSetup& M) {
     const long n = static_cast<long>(st_.size());
+    pos_lo_valid_ = false;  // pass 2 moved particles even if it then throws
+    // The passes read and write none of these in quasi-2D (f_z, t_x, t_y; zero after
+    // particles_mut may have set them).
+    if (M.check_inert)
+      for (auto* f : {&st_.fz, &st_.tx, &st_.ty}) std::fill(f->begin(), f->end(), 0.0);
     constexpr double inf = std::numeric_limits<double>::infinity();
     long bad_force = n;
     IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
@@ -1422,7 +1425,7 @@ class SimulationT final : public Simulation {
     if (over_p > 0) overlap_error(false);
     if (over_w > 0) overlap_error(true);
     times_.forces += std::chrono::duration<double>(t1 - t0).count();
-    finish_motion(team);
+    finish_motion(team, M);
     times_.gather_integrate += secs(t1);
   }
 
@@ -1454,7 +1457,7 @@ class SimulationT final : public Simulation {
   bool rebuilt_ = false;       // this step rebuilt the list
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
-  std::vector<std::vector<uint8_t>> row_touch_;  // per thread, by row: a pair in range this step
+  std::vector<std::vector<uint8_t>> row_touch_;  // per thread, by row: a pair or wall in range this step
   int touch_team_ = 1;                   // threads that filled row_touch_ this step
   // The pair loop's shares (first block, first chunk per thread) and chunks (first block).
   std::vector<long> share_blk_, share_chunk_, pair_chunk_;
