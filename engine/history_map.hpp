@@ -3,6 +3,7 @@
 // 5). Contacts are keyed by particle ids (a < b for pairs; (id, wall index) for walls), never
 // by store positions, so a re-sort cannot misattribute history. build() indexes last step's
 // keys by a; find() scans the few partners of a.
+#include <algorithm>
 #include <cstdint>
 #include <vector>
 
@@ -23,6 +24,12 @@ class HistoryMap {
       partner_[s] = b[k];
       index_[s] = static_cast<uint32_t>(k);
     }
+  }
+  // The same, the ids bounded by the keys themselves.
+  void build(const std::vector<uint32_t>& a, const std::vector<uint32_t>& b) {
+    uint32_t n_ids = 0;
+    for (uint32_t x : a) n_ids = std::max(n_ids, x + 1);
+    build(a, b, n_ids);
   }
   // Index of (a, b) in last step's list, or -1 for a new contact.
   int64_t find(uint32_t a, uint32_t b) const {

@@ -584,13 +584,9 @@ class SimulationT final : public Simulation {
     nb_tl_.resize(size_t(team));  // a smaller team left the others' lists stale
     // The source of the history: an imported list, else last step's slots.
     const bool from_stash = stash_.valid;
-    const std::vector<uint32_t>& src_a = from_stash ? stash_.a : sl_.a;
-    const std::vector<uint32_t>& src_b = from_stash ? stash_.b : sl_.b;
     const std::vector<History>& src_h = from_stash ? stash_.hist : sl_.old_hist;
-    uint32_t n_ids = 0;
-    for (uint32_t a : src_a) n_ids = std::max(n_ids, a + 1);
     HistoryMap src;
-    src.build(src_a, src_b, n_ids);
+    src.build(from_stash ? stash_.a : sl_.a, from_stash ? stash_.b : sl_.b);
     // The buffers of the list before last (spare_) are reused: no allocation, and no value
     // initialisation of the histories, which are written before they are read (hist for
     // slots in range, old_hist where old_live).
@@ -682,13 +678,9 @@ class SimulationT final : public Simulation {
     S.w_hist.resize(m), S.w_old_hist.resize(m), S.w_live.assign(m, 0), S.w_old_live.assign(m, 0);
     S.w_fc.resize(m);
     const bool from_stash = wall_stash_.valid;
-    const std::vector<uint32_t>& src_a = from_stash ? wall_stash_.a : sl_.w_id;
-    const std::vector<uint32_t>& src_b = from_stash ? wall_stash_.b : sl_.w_wall;
     const std::vector<History>& src_h = from_stash ? wall_stash_.hist : sl_.w_old_hist;
-    uint32_t n_ids = 0;
-    for (uint32_t a : src_a) n_ids = std::max(n_ids, a + 1);
     HistoryMap src;
-    src.build(src_a, src_b, n_ids);
+    src.build(from_stash ? wall_stash_.a : sl_.w_id, from_stash ? wall_stash_.b : sl_.w_wall);
     for (size_t k = 0; k < m; ++k) {
       const int64_t old = src.find(S.w_id[k], S.w_wall[k]);
       if (old >= 0 && (from_stash || sl_.w_old_live[size_t(old)]))

@@ -22,6 +22,22 @@ long share_first(int t) {
   return f;
 }
 
+// How often each of the total chunks was handed out to a team of threads taking until the
+// queue is empty; the thread slow sleeps after each of its chunks.
+std::vector<int> take_all(ChunkQueue& q, long total, int team, int slow = -1) {
+  std::vector<int> taken(size_t(total), 0);
+#pragma omp parallel num_threads(team)
+  {
+    const int t = omp_get_thread_num();
+    for (long c = q.next(t); c >= 0; c = q.next(t)) {
+#pragma omp atomic
+      ++taken[size_t(c)];
+      if (t == slow) std::this_thread::sleep_for(std::chrono::microseconds(200));
+    }
+  }
+  return taken;
+}
+
 }  // namespace
 
 TEST(ChunkQueue, EveryChunkTakenExactlyOnceWhateverTheThreads) {
@@ -31,16 +47,7 @@ TEST(ChunkQueue, EveryChunkTakenExactlyOnceWhateverTheThreads) {
         ChunkQueue q;
         q.reset(shares, share_first);
         const long total = share_first(shares);
-        std::vector<int> taken(size_t(total), 0);
-#pragma omp parallel num_threads(team)
-        {
-          const int t = omp_get_thread_num();
-          for (long c = q.next(t); c >= 0; c = q.next(t)) {
-#pragma omp atomic
-            ++taken[size_t(c)];
-            if (t == slow) std::this_thread::sleep_for(std::chrono::microseconds(200));
-          }
-        }
+        const std::vector<int> taken = take_all(q, total, team, slow);
         for (long c = 0; c < total; ++c)
           ASSERT_EQ(taken[size_t(c)], 1) << "chunk " << c << ", " << shares << " shares, team "
                                          << team << ", slow thread " << slow;
@@ -55,15 +62,7 @@ TEST(ChunkQueue, ContendedShareHandsOutEachChunkOnce) {
   for (int team : {2, 4}) {
     ChunkQueue q;
     q.reset(1, [](int t) { return t == 0 ? 0L : n; });
-    std::vector<int> taken(size_t(n), 0);
-#pragma omp parallel num_threads(team)
-    {
-      const int t = omp_get_thread_num();
-      for (long c = q.next(t); c >= 0; c = q.next(t)) {
-#pragma omp atomic
-        ++taken[size_t(c)];
-      }
-    }
+    const std::vector<int> taken = take_all(q, n, team);
     long wrong = 0;
     for (long c = 0; c < n; ++c) wrong += taken[size_t(c)] != 1;
     EXPECT_EQ(wrong, 0) << "team " << team;
