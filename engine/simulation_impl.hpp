@@ -35,6 +35,7 @@
 #include "engine/history_map.hpp"
 #include "engine/integrate.hpp"
 #include "engine/simulation.hpp"
+#include "engine/team.hpp"
 #include "physics/contact_law.hpp"
 #include "physics/registry.hpp"
 
@@ -77,25 +78,34 @@ class SimulationT final : public Simulation {
   }
 
   // ---- Simulation interface -------------------------------------------------------------
+  // The steps in stretches of one team size (run.min_particles_per_thread), each stretch with
+  // its threads held (Team::hold): the step's parallel work is then handed to them, not forked.
   void run(uint64_t n, const std::function<bool(const Simulation&)>& hook) override {
     const int threads = omp_get_max_threads();
     struct Restore {
       int t;
       ~Restore() { omp_set_num_threads(t); }
     } restore{threads};
-    int cur = threads;
-    for (uint64_t s = 0; s < n; ++s) {
-      const size_t per = spec_.min_particles_per_thread;
-      const int want = per == 0 ? threads : int(std::clamp<size_t>(st_.size() / per, 1, size_t(threads)));
-      if (want != cur) omp_set_num_threads(want), cur = want;
-      step_once();
-      times_.fewer_thread_steps += want < threads;
-      if (hook) {
-        const auto t0 = Clock::now();
-        const bool go_on = hook(*this);
-        times_.hooks += secs(t0);
-        if (!go_on) break;
-      }
+    const size_t per = spec_.min_particles_per_thread;
+    auto wanted = [&] {
+      return per == 0 ? threads : int(std::clamp<size_t>(st_.size() / per, 1, size_t(threads)));
+    };
+    uint64_t s = 0;
+    bool stop = false;
+    while (s < n && !stop) {
+      const int want = wanted();
+      omp_set_num_threads(want);
+      pool_.hold(want, [&] {
+        for (; s < n && !stop && wanted() == want; ++s) {
+          step_once();
+          times_.fewer_thread_steps += want < threads;
+          if (hook) {
+            const auto t0 = Clock::now();
+            stop = !hook(*this);
+            times_.hooks += secs(t0);
+          }
+        }
+      });
     }
   }
   const SceneSpec& scene() const override { return spec_; }
@@ -402,7 +412,7 @@ class SimulationT final : public Simulation {
     // c: block 0's particles of c, then block 1's, ... -- the serial sort's order); each
     // thread places its block; the fields and the index arrays are permuted in parallel.
     const size_t nc = cell_start_.size() - 1;
-    const int nmax = omp_get_max_threads();
+    const int nmax = pool_.size();
     // One count per cell and block: per thread only while the cells are few against the
     // particles (a sparse 3D domain keeps one block, the serial sort's memory).
     const bool blocked = size_t(nmax) * nc <= 4 * size_t(n);
@@ -411,10 +421,8 @@ class SimulationT final : public Simulation {
     const bool rows = nb_valid_;
     perm_.resize(n);
     if (rows) row_tmp_.resize(n);
-#pragma omp parallel num_threads(nmax)
-    {
-      const int t = omp_get_thread_num();
-      const int nt = blocked ? omp_get_num_threads() : 1;  // blocks (the team may be smaller)
+    pool_.run([&](int t, int team) {
+      const int nt = blocked ? team : 1;  // blocks (the team may be smaller)
       const long b = t < nt ? n * t / nt : n, e = t < nt ? n * (t + 1) / nt : n;
       uint32_t* h = cell_hist_.data() + size_t(t < nt ? t : 0) * nc;
       if (t < nt) std::fill(h, h + nc, 0u);
@@ -424,9 +432,8 @@ class SimulationT final : public Simulation {
         in_order = in_order && !(p > 0 && cell_[p] < cell_[p - 1]);
       }
       if (t < nt) unsorted_[size_t(t)] = !in_order;
-#pragma omp barrier
-#pragma omp single
-      {
+      bar_.wait(team);
+      if (t == 0) {
         uint32_t run = 0;
         for (size_t c = 0; c < nc; ++c) {
           cell_start_[c] = run;
@@ -437,25 +444,27 @@ class SimulationT final : public Simulation {
           }
         }
         cell_start_[nc] = run;
-      }  // implicit barrier
+      }
+      bar_.wait(team);
       bool sorted = true;
       for (int u = 0; u < nt; ++u) sorted = sorted && !unsorted_[size_t(u)];
       if (!sorted) {
         for (long p = b; p < e; ++p) perm_[h[cell_[p]]++] = static_cast<uint32_t>(p);
-#pragma omp barrier
-#pragma omp single
-        st_.plan_permutation(perm_, omp_get_num_threads());  // implicit barrier
-        st_.permute_fields(perm_, t, omp_get_num_threads());
-#pragma omp for schedule(static)
-        for (long k = 0; k < n; ++k) {
+        bar_.wait(team);
+        if (t == 0) st_.plan_permutation(perm_, team);
+        bar_.wait(team);
+        st_.permute_fields(perm_, t, team);
+        // The rows follow, and cur_ with them (what detect would otherwise refresh in a
+        // region of its own): every live row's store index now; removed rows stay kDead.
+        for (long k = n * t / team, ke = n * (t + 1) / team; k < ke; ++k) {
           const uint32_t o = perm_[k];
-          if (rows) row_tmp_[k] = row_of_[o];
+          if (rows) row_tmp_[k] = row_of_[o], cur_[row_tmp_[k]] = uint32_t(k);
           cell_new_[k] = cell_[o];
         }
       }
-    }
+    });
     if (!std::all_of(unsorted_.begin(), unsorted_.end(), [](char u) { return u == 0; })) {
-      if (rows) row_of_.swap(row_tmp_), cur_valid_ = false;
+      if (rows) row_of_.swap(row_tmp_), cur_valid_ = true, slot_cur_valid_ = false;
       cell_.swap(cell_new_);
     }
     cells_valid_ = true;
@@ -518,8 +527,9 @@ class SimulationT final : public Simulation {
     }
     if (!cur_valid_) {  // by row: this step's store index (removed rows stay kDead)
       slot_cur_valid_ = false;
-#pragma omp parallel for schedule(static)
-      for (long k = 0; k < n; ++k) cur_[row_of_[k]] = uint32_t(k);
+      pool_.run([&](int t, int nt) {
+        for (long k = n * t / nt, ke = n * (t + 1) / nt; k < ke; ++k) cur_[row_of_[k]] = uint32_t(k);
+      });
     }
     cur_valid_ = true;
   }
@@ -532,7 +542,7 @@ class SimulationT final : public Simulation {
   // row for the displacement test in sort_by_cell.
   void build_neighbours() {
     const long n = static_cast<long>(st_.size());
-    const int nt = omp_get_max_threads();
+    const int nt = pool_.size();
     row_of_.resize(n), cur_.resize(n);
     x0_.resize(n), y0_.resize(n), z0_.resize(n);
     const double reach = 2.0 * rmax_ + range_ + skin_;
@@ -544,16 +554,13 @@ class SimulationT final : public Simulation {
     const double range_skin = (range_ + skin_) * (1.0 + 1e-12) + 1e-12 * rmax_;
     nb_tl_.resize(nt);
     int team = 1;
-#pragma omp parallel num_threads(nt)
-    {
-      const int t = omp_get_thread_num(), nt = omp_get_num_threads();  // the team may be smaller
+    pool_.run([&](int t, int nt) {  // the team may be smaller
       const long b = n * t / nt, e = n * (t + 1) / nt;
       if (t == 0) team = nt;
       std::vector<uint32_t> ab;  // pairs (row, row) as consecutive entries, on this thread's stack
       ab.swap(nb_tl_[t]);
       ab.clear();
-#pragma omp for schedule(static)
-      for (long k = 0; k < n; ++k)
+      for (long k = b; k < e; ++k)
         row_of_[k] = cur_[k] = uint32_t(k), x0_[k] = st_.x[k], y0_[k] = st_.y[k], z0_[k] = st_.z[k];
       for (long p = b; p < e; ++p) {
         const double xp = st_.x[p], yp = st_.y[p], zp = st_.z[p];
@@ -580,7 +587,7 @@ class SimulationT final : public Simulation {
           for (long y = cy - K[1]; y <= cy + K[1]; ++y) row(y, z);
       }
       ab.swap(nb_tl_[t]);
-    }
+    });
     nb_tl_.resize(size_t(team));  // a smaller team left the others' lists stale
     // The source of the history: an imported list, else last step's slots.
     const bool from_stash = stash_.valid;
@@ -606,12 +613,10 @@ class SimulationT final : public Simulation {
     auto bump = [](uint32_t& c) { return std::atomic_ref<uint32_t>(c).fetch_add(1, std::memory_order_relaxed); };
     // In parallel: the slots (history by key), the rows' counts, then each row's entries in
     // any order, sorted by partner id -- unique in a row, so the order is too.
-#pragma omp parallel
-    {
-#pragma omp for schedule(static)
-      for (long t = 0; t < nl; ++t) {
-        const std::vector<uint32_t>& ab = nb_tl_[t];
-        size_t k = off[t];
+    pool_.run([&](int t, int nt) {
+      for (long l = nl * t / nt, le = nl * (t + 1) / nt; l < le; ++l) {
+        const std::vector<uint32_t>& ab = nb_tl_[l];
+        size_t k = off[l];
         for (size_t u = 0; u < ab.size(); u += 2, ++k) {
           const uint32_t p = ab[u], q = ab[u + 1];
           const bool flip = st_.id[q] < st_.id[p];
@@ -624,22 +629,22 @@ class SimulationT final : public Simulation {
           if (k % kBlock == 0) S.blk_row[k / kBlock] = p;
         }
       }
-#pragma omp single
-      {
+      bar_.wait(nt);
+      if (t == 0) {
         for (long r = 0; r < n; ++r) S.g_start[r + 1] += S.g_start[r];
         S.g_list.resize(S.g_start[n]);
         fill.assign(S.g_start.begin(), S.g_start.end() - 1);
       }
-#pragma omp for schedule(static)
-      for (size_t s = 0; s < m; ++s)
+      bar_.wait(nt);
+      for (size_t s = m * size_t(t) / size_t(nt), se = m * size_t(t + 1) / size_t(nt); s < se; ++s)
         S.g_list[bump(fill[S.ri[s]])] = uint32_t(2 * s), S.g_list[bump(fill[S.rj[s]])] = uint32_t(2 * s + 1);
+      bar_.wait(nt);
       auto partner = [&S](uint32_t e) { return (e & 1) ? S.a[e >> 1] : S.b[e >> 1]; };
-#pragma omp for schedule(static)
-      for (long r = 0; r < n; ++r)  // insertion sort: a few entries per row
+      for (long r = n * t / nt, re = n * (t + 1) / nt; r < re; ++r)  // insertion sort: a few entries per row
         for (uint32_t u = S.g_start[r] + 1; u < S.g_start[r + 1]; ++u)
           for (uint32_t v = u; v > S.g_start[r] && partner(S.g_list[v - 1]) > partner(S.g_list[v]); --v)
             std::swap(S.g_list[v - 1], S.g_list[v]);
-    }
+    });
     for (size_t s = 0; s < m; ++s) S.old_blk[s / kBlock] += S.old_live[s];
     build_wall_slots(S);
     // The old slots (and a consumed stash) stay until the step completes: a failed step
@@ -787,7 +792,7 @@ class SimulationT final : public Simulation {
     integrate_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
   }
 
-  void pair_forces(size_t& active, size_t& over) {
+  void pair_forces(int t, int nt, size_t& active, size_t& over) {
     Slots& S = sl_;
     const long m = static_cast<long>(S.ri.size());
     const size_t nm = spec_.materials.size();
@@ -808,9 +813,9 @@ class SimulationT final : public Simulation {
     const bool refresh = !slot_cur_valid_;  // cur_ changed: ci, cj follow it
     // Rows with a pair (or, set by wall_forces, a wall) in range, one array per thread (a shared one would have both threads
     // storing into the same cache lines for every contact); the gather ORs them.
-    std::vector<uint8_t>& mine = row_touch_[size_t(omp_get_thread_num())];
+    std::vector<uint8_t>& mine = row_touch_[size_t(t)];
     mine.assign(S.g_start.size() - 1, 0);
-    if (omp_get_thread_num() == 0) touch_team_ = omp_get_num_threads();
+    if (t == 0) touch_team_ = nt;
     uint8_t* __restrict Touch = mine.data();
     assert(S.old_blk.size() == size_t((m + kBlock - 1) / kBlock) && S.blk.size() == S.old_blk.size());
     uint32_t* __restrict Blk = S.blk.data();
@@ -882,7 +887,6 @@ class SimulationT final : public Simulation {
     int cnts[2] = {0, 0};
     // Chunks from pair_queue_ (split_work). The next block's range stage runs ahead,
     // also across chunks: a chunk's last block claims the next chunk first.
-    const int t = omp_get_thread_num();
     auto chunk_slots = [&](long c, long& kb, long& ke) {
       kb = pair_chunk_[size_t(c)] * kBlock, ke = std::min(m, pair_chunk_[size_t(c) + 1] * kBlock);
     };
@@ -975,14 +979,13 @@ class SimulationT final : public Simulation {
 
   // The wall slots: in range when the wall is on and the gap is below range; the law with last
   // step's history where the slot was in range then. A row with one in range is touched.
-  void wall_forces(size_t& active, size_t& over) {
+  void wall_forces(int t, int nt, size_t& active, size_t& over) {
     Slots& S = sl_;
     const long m = static_cast<long>(S.w_row.size());
     const size_t nw = spec_.walls.size();
     const double dt = dt_, lim = spec_.max_overlap_fraction, range = range_;
-    uint8_t* __restrict Touch = row_touch_[size_t(omp_get_thread_num())].data();
-#pragma omp for schedule(static) nowait
-    for (long k = 0; k < m; ++k) {
+    uint8_t* __restrict Touch = row_touch_[size_t(t)].data();
+    for (long k = m * t / nt, ke = m * (t + 1) / nt; k < ke; ++k) {
       const uint32_t row = S.w_row[k], w = S.w_wall[k], p = cur_[row];
       physics::ContactGeom g;
       bool in = p != kDead && wall_on_[w];
@@ -1158,6 +1161,7 @@ class SimulationT final : public Simulation {
   struct alignas(64) TeamResult {  // per thread, a cache line apart
     long bad_force;                // first particle with a non-finite force in its chunks
     IntegrateAcc acc;
+    size_t ap, aw, over_p, over_w;  // contacts active and past the overlap limit: pairs, walls
   };
   struct MotionSetup {
     bool check_inert;
@@ -1172,7 +1176,7 @@ class SimulationT final : public Simulation {
     const bool check_inert = Dim == 2 && !planar_clean_;
     // The next step's sort scan (scan_cell) on the new positions, while they are in registers.
     cell_new_.resize(n);
-    team_.resize(size_t(omp_get_max_threads()));
+    team_.resize(size_t(pool_.size()));
     return {check_inert, scan_grid(nb_valid_, cells_valid_ && cell_.size() == size_t(n))};
   }
 
@@ -1190,7 +1194,7 @@ class SimulationT final : public Simulation {
     for (long c = gather_queue_.next(t), b, e; c >= 0; c = gather_queue_.next(t))
       chunk(c, b, e), bf = std::min(bf, gather_block(b, e));
     team_[size_t(t)].bad_force = bf;
-#pragma omp barrier
+    bar_.wait(nt);
     long bad_force = n;  // the same for every thread
     for (int u = 0; u < nt; ++u) bad_force = std::min(bad_force, team_[size_t(u)].bad_force);
     // Pass 2: integrate and scan.
@@ -1389,28 +1393,32 @@ class SimulationT final : public Simulation {
     detect();
     times_.detect += secs(t0);
 
-    // Forces, then gather and integration, in one parallel region: a fork and join cost 3 us
-    // on this VM, a barrier 1.5 (empty regions, 2 threads).
+    // Forces, then gather and integration, in one parallel region (team.hpp: our barriers,
+    // and no region for a team of one).
     t0 = Clock::now();
-    size_t ap = 0, aw = 0;
-    size_t over_p = 0, over_w = 0;
-    row_touch_.resize(size_t(omp_get_max_threads()));
-    split_work(omp_get_max_threads());
+    const int threads = pool_.size();
+    row_touch_.resize(size_t(threads));
+    split_work(threads);
     const MotionSetup M = prepare_motion();
     std::atomic<size_t> over_all{0};
     Clock::time_point t1;
     int team = 1;
-#pragma omp parallel reduction(+ : ap, aw, over_p, over_w)
-    {
-      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
-      pair_forces(ap, over_p);
-      wall_forces(aw, over_w);
-      if (over_p + over_w > 0) over_all.fetch_add(over_p + over_w, std::memory_order_relaxed);
+    pool_.run([&](int t, int nt) {
+      TeamResult& R = team_[size_t(t)];
+      R.ap = R.aw = R.over_p = R.over_w = 0;
+      pair_forces(t, nt, R.ap, R.over_p);
+      wall_forces(t, nt, R.aw, R.over_w);
+      if (R.over_p + R.over_w > 0) over_all.fetch_add(R.over_p + R.over_w, std::memory_order_relaxed);
       // Every force is in before the gather reads it; a contact past the overlap limit stops
       // the step here, before any particle moves.
-#pragma omp barrier
+      bar_.wait(nt);
       if (t == 0) t1 = Clock::now(), team = nt;
       if (over_all.load(std::memory_order_relaxed) == 0) move_particles(t, nt, M);
+    });
+    size_t ap = 0, aw = 0, over_p = 0, over_w = 0;
+    for (int u = 0; u < team; ++u) {
+      const TeamResult& R = team_[size_t(u)];
+      ap += R.ap, aw += R.aw, over_p += R.over_p, over_w += R.over_w;
     }
     slot_cur_valid_ = true;  // pair_forces refreshed ci, cj
     active_pairs_ = ap, active_walls_ = aw;
@@ -1455,7 +1463,9 @@ class SimulationT final : public Simulation {
   std::vector<long> share_blk_, share_chunk_, pair_chunk_;
   std::vector<long> move_share_, move_chunk_;  // the particles': first chunk, chunks' first index
   ChunkQueue pair_queue_, gather_queue_, integrate_queue_;
-  std::vector<TeamResult> team_;  // move_particles' results per thread
+  std::vector<TeamResult> team_;  // the forces region's results per thread
+  Team pool_;                     // the step's parallel work (team.hpp)
+  SpinBarrier bar_;               // the barrier inside its bodies (one body at a time)
   std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row
   std::vector<uint32_t> cur_;            // by row: store index now (kDead if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build

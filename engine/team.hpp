@@ -1,0 +1,137 @@
+#pragma once
+// The step's parallel regions: OpenMP threads with a barrier of our own.
+// libgomp's barrier ends with a futex_wake system call whether or not a thread sleeps, even in
+// a team of one. On this VM kind (a paravirtualised guest, where a system call is slow) an
+// OpenMP barrier costs 1.3 us at 1 thread and 1.65 at 2; SpinBarrier costs 0.007 and 0.33.
+// A fork and join cost 1.45 us at 1 thread and 3.4 at 2, so a team of one runs on the caller.
+#include <omp.h>
+
+#include <atomic>
+#include <chrono>
+#include <exception>
+#include <thread>
+#include <type_traits>
+
+namespace granaria {
+
+// Counting barrier with a generation number. Waiting threads spin, and yield their core after
+// kSpins rounds so that an oversubscribed machine still progresses. The last arriver's release
+// of the generation publishes every thread's writes before the barrier (the arrivals'
+// acq_rel read-modify-writes chain them to it).
+class SpinBarrier {
+ public:
+  void wait(int n) {
+    if (n <= 1) return;
+    const unsigned g = gen_.load(std::memory_order_acquire);
+    if (count_.fetch_add(1, std::memory_order_acq_rel) == n - 1) {
+      count_.store(0, std::memory_order_relaxed);  // before the release: the next round sees it
+      gen_.store(g + 1, std::memory_order_release);
+      return;
+    }
+    for (unsigned k = 0; gen_.load(std::memory_order_acquire) == g; ++k) {
+      if (k < kSpins) {
+#if defined(__x86_64__) || defined(__i386__)
+        __builtin_ia32_pause();
+#endif
+      } else {
+        std::this_thread::yield();
+      }
+    }
+  }
+
+ private:
+  static constexpr unsigned kSpins = 1u << 14;
+  alignas(64) std::atomic<int> count_{0};
+  alignas(64) std::atomic<unsigned> gen_{0};
+};
+
+// The step's parallel work: Team::run(body) calls body(t, nt) on every thread of a team.
+// Inside hold(threads, loop) the team is held for the whole loop: its other threads wait for
+// each body in a spin (wait_for), so that a run() is a hand-over and a barrier (~0.4 us at 2
+// threads) instead of an OpenMP region's fork and join (3.4 us). Outside hold, run() opens a
+// region of omp_get_max_threads() threads; a team of one runs on the caller, in no region
+// (orphaned worksharing then runs whole loops). Bodies must not throw, nor call run().
+class Team {
+ public:
+  // Threads of the team run() uses now.
+  int size() const { return held_ > 0 ? held_ : omp_get_max_threads(); }
+
+  template <class F>
+  void run(F&& body) {
+    if (held_ <= 0) {
+      const int threads = omp_get_max_threads();
+      if (threads <= 1) return body(0, 1);
+#pragma omp parallel num_threads(threads)
+      body(omp_get_thread_num(), omp_get_num_threads());
+      return;
+    }
+    if (held_ == 1) return body(0, 1);
+    using B = std::remove_reference_t<F>;
+    ctx_ = const_cast<void*>(static_cast<const void*>(&body));
+    fn_ = [](void* c, int t, int nt) { (*static_cast<B*>(c))(t, nt); };
+    gen_.fetch_add(1, std::memory_order_release);
+    body(0, held_);
+    done_.wait(held_);
+  }
+
+  // loop() on the calling thread with up to `threads` OpenMP threads held for its run()s.
+  // An exception from loop() is rethrown once the threads are released.
+  template <class L>
+  void hold(int threads, L&& loop) {
+    if (threads <= 1 || held_ > 0 || omp_in_parallel()) return loop();
+    std::exception_ptr err;
+    quit_.store(false, std::memory_order_relaxed);
+    const unsigned g0 = gen_.load(std::memory_order_relaxed);
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+      if (t == 0) {
+        held_ = nt;
+        try {
+          loop();
+        } catch (...) {
+          err = std::current_exception();
+        }
+        held_ = 0;
+        quit_.store(true, std::memory_order_relaxed);
+        gen_.fetch_add(1, std::memory_order_release);  // publishes quit_
+      } else {
+        for (unsigned seen = g0;;) {
+          seen = wait_for(seen);
+          if (quit_.load(std::memory_order_relaxed)) break;
+          fn_(ctx_, t, nt);
+          done_.wait(nt);
+        }
+      }
+    }
+    if (err) std::rethrow_exception(err);
+  }
+
+ private:
+  // Spins until gen_ differs from seen; then yields, and after long waits (the caller's
+  // serial work: output, checkpoints) sleeps in short naps. Returns the new generation.
+  unsigned wait_for(unsigned seen) {
+    unsigned g;
+    for (unsigned k = 0; (g = gen_.load(std::memory_order_acquire)) == seen; ++k) {
+      if (k < (1u << 14)) {
+#if defined(__x86_64__) || defined(__i386__)
+        __builtin_ia32_pause();
+#endif
+      } else if (k < (1u << 16)) {
+        std::this_thread::yield();
+      } else {
+        std::this_thread::sleep_for(std::chrono::microseconds(50));
+      }
+    }
+    return g;
+  }
+
+  int held_ = 0;  // threads held by hold(), 0 outside it; read and written by thread 0 only
+  void* ctx_ = nullptr;
+  void (*fn_)(void*, int, int) = nullptr;
+  alignas(64) std::atomic<unsigned> gen_{0};  // one more per job, and at the release
+  std::atomic<bool> quit_{false};
+  SpinBarrier done_;
+};
+
+}  // namespace granaria
