@@ -602,9 +602,16 @@ class SimulationT final : public Simulation {
     std::vector<size_t> off(size_t(nl) + 1, 0);  // each thread list's first slot
     for (long t = 0; t < nl; ++t) off[t + 1] = off[t] + nb_tl_[t].size() / 2;
     const size_t m = off[nl];
-    S.ri.resize(m), S.rj.resize(m), S.ci.resize(m), S.cj.resize(m), S.a.resize(m), S.b.resize(m);
-    S.hist.resize(m), S.old_hist.resize(m), S.live.assign(m, 0), S.old_live.assign(m, 0);
-    S.fc.resize(m);  // quasi-2D: written each step; 3D: written and read while in range
+    // A buffer that grows gets a quarter more: the list's length wanders with the flow, and
+    // each reallocation copied the histories (HARD from 200,000: 4 in 67 builds took 60% of
+    // the builds' allocation time).
+    auto fit = [m](auto& v) {
+      if (v.capacity() < m) v.reserve(m + m / 4);
+      v.resize(m);
+    };
+    fit(S.ri), fit(S.rj), fit(S.ci), fit(S.cj), fit(S.a), fit(S.b), fit(S.hist), fit(S.old_hist);
+    S.live.assign(m, 0), S.old_live.assign(m, 0);
+    fit(S.fc);  // quasi-2D: written each step; 3D: written and read while in range
     S.blk.resize(size_t((long(m) + kBlock - 1) / kBlock)), S.old_blk.assign(S.blk.size(), 0);
     S.blk_row.resize(S.blk.size() + 1);
     S.blk_row.back() = uint32_t(n);
@@ -738,6 +745,7 @@ class SimulationT final : public Simulation {
   static constexpr long kChunkBlocks = 16;
   static constexpr uint64_t kRowCost = 10;  // a particle's gather and integration / a range test
   static constexpr long kMoveChunk = 256;   // particles per chunk of the gather and integration
+  static constexpr uint64_t kSplitEvery = 8;        // steps between recomputed shares (split_work)
   static constexpr uint64_t kLawCost = 20;  // instructions of a law / of a range test, about
   static constexpr size_t kPrefetchBytes = size_t(8) << 20;  // slot histories and forces
   // The threads' shares of the pair loop and of the gather and integration, and their chunks
@@ -751,7 +759,22 @@ class SimulationT final : public Simulation {
   // tests, kLawCost per slot in range last step and kRowCost per row it starts.
   // Chunk c of the pairs is blocks [pair_chunk_[c], pair_chunk_[c + 1]), of the particles
   // [move_chunk_[c], move_chunk_[c + 1]).
+  // The shares follow last step's contacts, which drift slowly: they are recomputed after a
+  // build, when the store or the team changed, and every kSplitEvery steps (HARD from 200,000
+  // at 2 threads: 1.1 us a step); the queues restart every step.
   void split_work(int nt) {
+    const long nb = long(sl_.old_blk.size()), n = long(st_.size());
+    const bool keep = split_.valid && !rebuilt_ && split_.nb == nb && split_.n == n && split_.nt == nt &&
+                      step_ - split_.step < kSplitEvery;
+    if (!keep) {
+      split_shares(nt);
+      split_ = {true, nb, n, nt, step_};
+    }
+    pair_queue_.reset(nt, [this](int t) { return share_chunk_[size_t(t)]; });
+    gather_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
+    integrate_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
+  }
+  void split_shares(int nt) {
     const long nb = long(sl_.old_blk.size()), n = long(st_.size());
     const uint32_t* ob = sl_.old_blk.data();
     const uint32_t* br = sl_.blk_row.data();
@@ -773,7 +796,6 @@ class SimulationT final : public Simulation {
     }
     share_chunk_[size_t(nt)] = long(pair_chunk_.size());
     pair_chunk_.push_back(nb);
-    pair_queue_.reset(nt, [this](int t) { return share_chunk_[size_t(t)]; });
     // The particles: share t from its first block's row (the store's order has moved on since
     // the build, and removals shrank it: only locality depends on this), even for the two-lane
     // kernels, in chunks of kMoveChunk.
@@ -788,8 +810,6 @@ class SimulationT final : public Simulation {
     }
     move_share_[size_t(nt)] = long(move_chunk_.size());
     move_chunk_.push_back(n);
-    gather_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
-    integrate_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
   }
 
   void pair_forces(int t, int nt, size_t& active, size_t& over) {
@@ -1373,6 +1393,7 @@ class SimulationT final : public Simulation {
       }
       sl_.rotate_buffers();
       cells_valid_ = false;
+      split_.valid = false;
       throw;
     }
     if (rebuilt_) {
@@ -1463,6 +1484,12 @@ class SimulationT final : public Simulation {
   std::vector<long> share_blk_, share_chunk_, pair_chunk_;
   std::vector<long> move_share_, move_chunk_;  // the particles': first chunk, chunks' first index
   ChunkQueue pair_queue_, gather_queue_, integrate_queue_;
+  struct Split {  // what the shares were computed for
+    bool valid = false;
+    long nb = 0, n = 0;
+    int nt = 0;
+    uint64_t step = 0;
+  } split_;
   std::vector<TeamResult> team_;  // the forces region's results per thread
   Team pool_;                     // the step's parallel work (team.hpp)
   SpinBarrier bar_;               // the barrier inside its bodies (one body at a time)
