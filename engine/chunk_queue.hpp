@@ -19,8 +19,8 @@ namespace granaria {
 class ChunkQueue {
  public:
   // Thread t's share: chunks [first(t), first(t + 1)) of first(0) = 0 .. first(nt) (the
-  // total, < 2^32). Call outside the parallel region that takes them (its start publishes
-  // the reset).
+  // total, < 2^32). Call before the parallel region or Team::run that takes them (its start
+  // publishes the reset).
   template <class First> void reset(int nt, First first) {
     if (nt != nt_) shares_ = std::make_unique<Share[]>(size_t(nt)), nt_ = nt;
     for (int t = 0; t < nt; ++t)

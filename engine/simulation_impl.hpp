@@ -774,6 +774,22 @@ class SimulationT final : public Simulation {
     gather_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
     integrate_queue_.reset(nt, [this](int t) { return move_share_[size_t(t)]; });
   }
+  // The starts, ascending, of chunks covering [b0, b1): of `full` units, but those nearest
+  // the end a thief takes from (ChunkQueue: an even thread's share is robbed at its back, an
+  // odd one's at its front) of least, 2 least, 4 least, ... up to full. The two threads then
+  // meet in small chunks: the last one to finish waits for less (HARD from 200,000 at 2
+  // threads, 16-block chunks: 2.2-2.6 us a step at the forces' barrier). full and least even
+  // keep even starts from an even b0.
+  static void graded_chunks(long b0, long b1, bool small_at_back, long least, long full,
+                            std::vector<long>& out) {
+    const size_t first = out.size();
+    if (small_at_back) {
+      for (long e = b1, sz = least; e > b0; sz = std::min(full, 2 * sz)) out.push_back(e = std::max(b0, e - sz));
+      std::reverse(out.begin() + long(first), out.end());
+    } else {
+      for (long b = b0, sz = least; b < b1; b += sz, sz = std::min(full, 2 * sz)) out.push_back(b);
+    }
+  }
   void split_shares(int nt) {
     const long nb = long(sl_.old_blk.size()), n = long(st_.size());
     const uint32_t* ob = sl_.old_blk.data();
@@ -791,8 +807,7 @@ class SimulationT final : public Simulation {
     pair_chunk_.clear();
     for (int t = 0; t < nt; ++t) {
       share_chunk_[size_t(t)] = long(pair_chunk_.size());
-      for (long b = share_blk_[size_t(t)]; b < share_blk_[size_t(t) + 1]; b += kChunkBlocks)
-        pair_chunk_.push_back(b);
+      graded_chunks(share_blk_[size_t(t)], share_blk_[size_t(t) + 1], t % 2 == 0, 1, kChunkBlocks, pair_chunk_);
     }
     share_chunk_[size_t(nt)] = long(pair_chunk_.size());
     pair_chunk_.push_back(nb);
@@ -806,7 +821,7 @@ class SimulationT final : public Simulation {
       const long sb = share_blk_[size_t(t)], se = share_blk_[size_t(t) + 1];
       const long p0 = t == 0 ? 0 : std::min(n, long(br[sb]) & ~1L);
       const long p1 = t + 1 == nt ? n : std::min(n, long(br[se]) & ~1L);
-      for (long p = p0; p < p1; p += kMoveChunk) move_chunk_.push_back(p);
+      graded_chunks(p0, p1, t % 2 == 0, kMoveChunk / 8, kMoveChunk, move_chunk_);
     }
     move_share_[size_t(nt)] = long(move_chunk_.size());
     move_chunk_.push_back(n);
