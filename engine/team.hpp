@@ -7,17 +7,32 @@
 #include <omp.h>
 
 #include <atomic>
-#include <chrono>
 #include <exception>
-#include <thread>
 #include <type_traits>
 
 namespace granaria {
 
-// Counting barrier with a generation number. Waiting threads spin, and yield their core after
-// kSpins rounds so that an oversubscribed machine still progresses. The last arriver's release
-// of the generation publishes every thread's writes before the barrier (the arrivals'
-// acq_rel read-modify-writes chain them to it).
+// Waits until a holds another value than old, and returns it: spins for 2^14 rounds (0.3-1
+// ms), then blocks (std::atomic::wait), so that a waiting thread does not keep the core from
+// the one it waits for (an oversubscribed machine, or that thread's long serial work: output,
+// checkpoints). Whoever changes a then calls a.notify_all(): a load while no thread blocks.
+inline unsigned wait_change(const std::atomic<unsigned>& a, unsigned old) {
+  unsigned v;
+  for (unsigned k = 0; (v = a.load(std::memory_order_acquire)) == old; ++k) {
+    if (k < (1u << 14)) {
+#if defined(__x86_64__) || defined(__i386__)
+      __builtin_ia32_pause();
+#endif
+    } else {
+      a.wait(old, std::memory_order_acquire);
+    }
+  }
+  return v;
+}
+
+// Counting barrier with a generation number, waited for with wait_change. The last arriver's
+// release of the generation publishes every thread's writes before the barrier (the
+// arrivals' acq_rel read-modify-writes chain them to it).
 class SpinBarrier {
  public:
   void wait(int n) {
@@ -26,28 +41,20 @@ class SpinBarrier {
     if (count_.fetch_add(1, std::memory_order_acq_rel) == n - 1) {
       count_.store(0, std::memory_order_relaxed);  // before the release: the next round sees it
       gen_.store(g + 1, std::memory_order_release);
+      gen_.notify_all();
       return;
     }
-    for (unsigned k = 0; gen_.load(std::memory_order_acquire) == g; ++k) {
-      if (k < kSpins) {
-#if defined(__x86_64__) || defined(__i386__)
-        __builtin_ia32_pause();
-#endif
-      } else {
-        std::this_thread::yield();
-      }
-    }
+    wait_change(gen_, g);
   }
 
  private:
-  static constexpr unsigned kSpins = 1u << 14;
   alignas(64) std::atomic<int> count_{0};
   alignas(64) std::atomic<unsigned> gen_{0};
 };
 
 // The step's parallel work: Team::run(body) calls body(t, nt) on every thread of a team.
 // Inside hold(threads, loop) the team is held for the whole loop: its other threads wait for
-// each body in a spin (wait_for), so that a run() is a hand-over and a barrier (~0.4 us at 2
+// each body (wait_change), so that a run() is a hand-over and a barrier (~0.4 us at 2
 // threads) instead of an OpenMP region's fork and join (3.4 us). Outside hold, run() opens a
 // region of omp_get_max_threads() threads; a team of one runs on the caller, in no region
 // (orphaned worksharing then runs whole loops). Bodies must not throw, nor call run().
@@ -70,6 +77,7 @@ class Team {
     ctx_ = const_cast<void*>(static_cast<const void*>(&body));
     fn_ = [](void* c, int t, int nt) { (*static_cast<B*>(c))(t, nt); };
     gen_.fetch_add(1, std::memory_order_release);
+    gen_.notify_all();
     body(0, held_);
     done_.wait(held_);
   }
@@ -95,9 +103,10 @@ class Team {
         held_ = 0;
         quit_.store(true, std::memory_order_relaxed);
         gen_.fetch_add(1, std::memory_order_release);  // publishes quit_
+        gen_.notify_all();
       } else {
         for (unsigned seen = g0;;) {
-          seen = wait_for(seen);
+          seen = wait_change(gen_, seen);
           if (quit_.load(std::memory_order_relaxed)) break;
           fn_(ctx_, t, nt);
           done_.wait(nt);
@@ -108,23 +117,6 @@ class Team {
   }
 
  private:
-  // Spins until gen_ differs from seen; then yields, and after long waits (the caller's
-  // serial work: output, checkpoints) sleeps in short naps. Returns the new generation.
-  unsigned wait_for(unsigned seen) {
-    unsigned g;
-    for (unsigned k = 0; (g = gen_.load(std::memory_order_acquire)) == seen; ++k) {
-      if (k < (1u << 14)) {
-#if defined(__x86_64__) || defined(__i386__)
-        __builtin_ia32_pause();
-#endif
-      } else if (k < (1u << 16)) {
-        std::this_thread::yield();
-      } else {
-        std::this_thread::sleep_for(std::chrono::microseconds(50));
-      }
-    }
-    return g;
-  }
 
   int held_ = 0;  // threads held by hold(), 0 outside it; read and written by thread 0 only
   void* ctx_ = nullptr;
