@@ -387,10 +387,19 @@ class SimulationT final : public Simulation {
       cell_new_.resize(n);
       // track: the largest displacement since the neighbour list was built
       const ScanGrid G = scan_grid(nb_valid_, compare);
-#pragma omp parallel for schedule(static) reduction(min : bad) reduction(| : changed) \
-    reduction(max : d2max)
-      for (long p = 0; p < n; ++p)
-        scan_cell<Dim>(G, p, st_.x[p], st_.y[p], Dim == 3 ? st_.z[p] : 0.0, d2max, bad, changed);
+      scan_parts_.resize(size_t(pool_.size()));
+      int team = 1;
+      pool_.run([&](int t, int nt) {
+        ScanPart& q = scan_parts_[size_t(t)];
+        q = {n, 0, 0.0};
+        for (long p = n * t / nt, e = n * (t + 1) / nt; p < e; ++p)
+          scan_cell<Dim>(G, p, st_.x[p], st_.y[p], Dim == 3 ? st_.z[p] : 0.0, q.d2max, q.bad, q.changed);
+        if (t == 0) team = nt;
+      });
+      for (int u = 0; u < team; ++u) {  // min, | and max: exact in any order
+        const ScanPart& q = scan_parts_[size_t(u)];
+        bad = std::min(bad, q.bad), changed |= q.changed, d2max = std::max(d2max, q.d2max);
+      }
     }
     scan_.valid = false;
     changed = changed || !compare;
@@ -778,13 +787,15 @@ class SimulationT final : public Simulation {
   // the end a thief takes from (ChunkQueue: an even thread's share is robbed at its back, an
   // odd one's at its front) of least, 2 least, 4 least, ... up to full. The two threads then
   // meet in small chunks: the last one to finish waits for less (HARD from 200,000 at 2
-  // threads, 16-block chunks: 2.2-2.6 us a step at the forces' barrier). full and least even
-  // keep even starts from an even b0.
+  // threads, 16-block chunks: 2.2-2.6 us a step at the forces' barrier). An even least keeps
+  // every start even from an even b0 (the two-lane kernels' pairs).
   static void graded_chunks(long b0, long b1, bool small_at_back, long least, long full,
                             std::vector<long>& out) {
     const size_t first = out.size();
+    const long mask = least % 2 == 0 ? ~1L : ~0L;  // even cuts from an odd end too
     if (small_at_back) {
-      for (long e = b1, sz = least; e > b0; sz = std::min(full, 2 * sz)) out.push_back(e = std::max(b0, e - sz));
+      for (long e = b1, sz = least; e > b0; sz = std::min(full, 2 * sz))
+        out.push_back(e = std::max(b0, (e - sz) & mask));
       std::reverse(out.begin() + long(first), out.end());
     } else {
       for (long b = b0, sz = least; b < b1; b += sz, sz = std::min(full, 2 * sz)) out.push_back(b);
@@ -1506,6 +1517,12 @@ class SimulationT final : public Simulation {
     uint64_t step = 0;
   } split_;
   std::vector<TeamResult> team_;  // the forces region's results per thread
+  struct alignas(64) ScanPart {    // the sort's own scan, per thread
+    long bad;
+    int changed;
+    double d2max;
+  };
+  std::vector<ScanPart> scan_parts_;
   Team pool_;                     // the step's parallel work (team.hpp)
   SpinBarrier bar_;               // the barrier inside its bodies (one body at a time)
   std::vector<uint32_t> row_of_, row_tmp_;  // by store index: the particle's row

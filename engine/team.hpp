@@ -40,7 +40,8 @@ class SpinBarrier {
     const unsigned g = gen_.load(std::memory_order_acquire);
     if (count_.fetch_add(1, std::memory_order_acq_rel) == n - 1) {
       count_.store(0, std::memory_order_relaxed);  // before the release: the next round sees it
-      gen_.store(g + 1, std::memory_order_release);
+      // seq_cst: notify_all's check for blocked threads must not pass the store.
+      gen_.store(g + 1, std::memory_order_seq_cst);
       gen_.notify_all();
       return;
     }
@@ -75,10 +76,12 @@ class Team {
     if (held_ == 1) return body(0, 1);
     using B = std::remove_reference_t<F>;
     ctx_ = const_cast<void*>(static_cast<const void*>(&body));
-    fn_ = [](void* c, int t, int nt) { (*static_cast<B*>(c))(t, nt); };
-    gen_.fetch_add(1, std::memory_order_release);
+    // noexcept: a body that throws (bad_alloc) terminates, where it would leave the other
+    // threads waiting for ever.
+    fn_ = [](void* c, int t, int nt) noexcept { (*static_cast<B*>(c))(t, nt); };
+    gen_.fetch_add(1, std::memory_order_seq_cst);
     gen_.notify_all();
-    body(0, held_);
+    fn_(ctx_, 0, held_);
     done_.wait(held_);
   }
 
@@ -102,7 +105,7 @@ class Team {
         }
         held_ = 0;
         quit_.store(true, std::memory_order_relaxed);
-        gen_.fetch_add(1, std::memory_order_release);  // publishes quit_
+        gen_.fetch_add(1, std::memory_order_seq_cst);  // publishes quit_
         gen_.notify_all();
       } else {
         for (unsigned seen = g0;;) {

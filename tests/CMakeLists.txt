@@ -6,7 +6,8 @@ target_compile_definitions(granaria_tests PRIVATE
   GRANARIA_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   GRANARIA_BINARY="$<TARGET_FILE:granaria>")
 add_dependencies(granaria_tests granaria)
-gtest_discover_tests(granaria_tests DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=active;GOMP_SPINCOUNT=3000000")
+# TIMEOUT: a lost wake-up hangs a test (Team.*); fail it instead of the CI run.
+gtest_discover_tests(granaria_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=active;GOMP_SPINCOUNT=3000000")
 
 # Google Benchmark microbenchmarks of the kernels (not run by ctest): build/granaria_microbench
 find_package(benchmark REQUIRED)

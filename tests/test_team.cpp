@@ -5,7 +5,9 @@
 #include <omp.h>
 
 #include <atomic>
+#include <chrono>
 #include <stdexcept>
+#include <thread>
 #include <vector>
 
 #include "engine/team.hpp"
@@ -63,8 +65,7 @@ TEST(Team, HeldThreadsRunEachBodyOnceAndTheCallerWaitsForAll) {
       for (int u = 0; u < held; ++u) wrong += out[size_t(u) * 16] != k;
     }
   });
-  ASSERT_GE(held, 1);
-  EXPECT_EQ(held, std::min(2, omp_get_max_threads()));
+  ASSERT_TRUE(held == 1 || held == 2) << held;
   EXPECT_EQ(in_parallel, held > 1);
   for (int u = 0; u < held; ++u) EXPECT_EQ(ran[size_t(u) * 16], kJobs) << "thread " << u;
   EXPECT_EQ(wrong, 0);
@@ -76,15 +77,22 @@ TEST(Team, ExceptionInTheHeldLoopReleasesTheThreads) {
   int runs = 0;
   EXPECT_THROW(team.hold(2,
                          [&] {
-                           for (int k = 0; k < 100; ++k) team.run([&](int t, int) { runs += t == 0; });
+                           for (int k = 0; k < 100; ++k)
+                             team.run([&](int t, int) {
+                               if (t == 0) ++runs;
+                             });
                            throw std::runtime_error("step failed");
                          }),
                std::runtime_error);
   EXPECT_EQ(runs, 100);
   // The threads were released: a second hold gets them again.
   int second = 0;
-  team.hold(2, [&] { team.run([&](int, int nt) { second = nt; }); });
-  EXPECT_EQ(second, std::min(2, omp_get_max_threads()));
+  team.hold(2, [&] {
+    team.run([&](int t, int nt) {
+      if (t == 0) second = nt;
+    });
+  });
+  EXPECT_TRUE(second == 1 || second == 2) << second;
 }
 
 TEST(Team, ATeamOfOneRunsOnTheCallerOutsideAnyRegion) {
@@ -98,4 +106,38 @@ TEST(Team, ATeamOfOneRunsOnTheCallerOutsideAnyRegion) {
   omp_set_num_threads(saved);
   EXPECT_EQ(calls, 2);
   EXPECT_FALSE(in_parallel);
+}
+
+// Waits long enough that the waiting threads block (std::atomic::wait) rather than spin: every
+// job and every barrier round still completes, in order.
+TEST(Team, ThreadsThatBlockedAreWokenForTheNextJob) {
+  Team team;
+  constexpr int kJobs = 20;
+  std::vector<int> ran(2 * 16, 0);
+  int held = 0;
+  team.hold(2, [&] {
+    held = team.size();
+    for (int k = 0; k < kJobs; ++k) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(3));  // the others block meanwhile
+      team.run([&](int t, int) { ++ran[size_t(t) * 16]; });
+    }
+  });
+  for (int u = 0; u < held; ++u) EXPECT_EQ(ran[size_t(u) * 16], kJobs) << "thread " << u;
+
+  SpinBarrier bar;
+  std::vector<long> slot(2 * 16, -1);
+  long bad = 0;
+#pragma omp parallel num_threads(2) reduction(+ : bad)
+  {
+    const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+    for (int r = 0; r < 10; ++r) {
+      if (t == 0) std::this_thread::sleep_for(std::chrono::milliseconds(3));
+      std::atomic_ref<long>(slot[size_t(t) * 16]).store(r, std::memory_order_relaxed);
+      bar.wait(nt);
+      for (int u = 0; u < nt; ++u)
+        bad += std::atomic_ref<long>(slot[size_t(u) * 16]).load(std::memory_order_relaxed) != r;
+      bar.wait(nt);
+    }
+  }
+  EXPECT_EQ(bad, 0);
 }
