@@ -416,7 +416,7 @@ class SimulationT final : public Simulation {
     if (!changed) return;
     cell_.swap(cell_new_);
     cell_new_.resize(n);
-    // Stable counting sort (perm[new] = old) in one parallel region: each thread counts its
+    // Stable counting sort (perm[new] = old) in one Team body: each thread counts its
     // block's cells; one thread turns the counts into each block's first slot per cell (cell
     // c: block 0's particles of c, then block 1's, ... -- the serial sort's order); each
     // thread places its block; the fields and the index arrays are permuted in parallel.
@@ -733,9 +733,9 @@ class SimulationT final : public Simulation {
   }
 
   // ---- 3+4. forces ------------------------------------------------------------------------
-  // Worksharing loops, called inside one parallel region; active and over (contacts whose
+  // Thread t of nt's part, called from one Team body; active and over (contacts whose
   // overlap exceeds stability.max_overlap_fraction of the smaller radius, tested without a
-  // division) are the calling thread's reduction copies.
+  // division) are the thread's own counts (TeamResult).
   // In blocks of kBlock slots: first every slot's range test (branch-free: in range or not is
   // close to random), then the geometry of those in range, then their laws' stages. Each
   // geometry is a chain of a square root and divisions, as is each stage of a law; with one
@@ -758,9 +758,9 @@ class SimulationT final : public Simulation {
   static constexpr uint64_t kLawCost = 20;  // instructions of a law / of a range test, about
   static constexpr size_t kPrefetchBytes = size_t(8) << 20;  // slot histories and forces
   // The threads' shares of the pair loop and of the gather and integration, and their chunks
-  // (ChunkQueue), for nt threads; outside the parallel regions. Thread t's share of the slots
-  // is blocks [B_t, B_t+1), of the particles the rows from blk_row[B_t] on: the rows whose
-  // pairs its blocks hold. A thread then integrates the particles its pair loop read, most of
+  // (ChunkQueue), for nt threads; before the Team body that takes them. Thread t's share of
+  // the slots is blocks [B_t, B_t+1), of the particles the rows from blk_row[B_t] on: the
+  // rows whose pairs its blocks hold. A thread then integrates the particles its pair loop read, most of
   // whose neighbours are its own too: where another core had read the positions and
   // velocities it writes, each cache line written costs a transfer (7 ns a line on this
   // VM, against 1.5 ns local: 5 arrays of 1,250 doubles in 7.2 us against 1.5). B_t: the
