@@ -12,14 +12,23 @@
 
 namespace granaria {
 
-// Waits until a holds another value than old, and returns it: spins for 2^14 rounds (0.3-1
-// ms), then blocks (std::atomic::wait), so that a waiting thread does not keep the core from
-// the one it waits for (an oversubscribed machine, or that thread's long serial work: output,
+// Rounds a thread of a team of `team` spins before it blocks: 2^14 (0.3-1 ms), or 2^6 when
+// the team outnumbers the CPUs, where a spinning thread holds a core the thread it waits for
+// needs (as libgomp throttles its spin count). hard.toml, 2,000 steps, 3 threads on 2 CPUs:
+// 3.3 s with 2^14, against 1.35 s at 1 thread.
+inline unsigned spin_rounds(int team) {
+  static const int procs = omp_get_num_procs();
+  return team > procs ? (1u << 6) : (1u << 14);
+}
+
+// Waits until a holds another value than old, and returns it: spins for `spins` rounds, then
+// blocks (std::atomic::wait), so that a waiting thread does not keep the core from the one it
+// waits for (an oversubscribed machine, or that thread's long serial work: output,
 // checkpoints). Whoever changes a then calls a.notify_all(): a load while no thread blocks.
-inline unsigned wait_change(const std::atomic<unsigned>& a, unsigned old) {
+inline unsigned wait_change(const std::atomic<unsigned>& a, unsigned old, unsigned spins) {
   unsigned v;
   for (unsigned k = 0; (v = a.load(std::memory_order_acquire)) == old; ++k) {
-    if (k < (1u << 14)) {
+    if (k < spins) {
 #if defined(__x86_64__) || defined(__i386__)
       __builtin_ia32_pause();
 #endif
@@ -45,7 +54,7 @@ class SpinBarrier {
       gen_.notify_all();
       return;
     }
-    wait_change(gen_, g);
+    wait_change(gen_, g, spin_rounds(n));
   }
 
  private:
@@ -109,7 +118,7 @@ class Team {
         gen_.notify_all();
       } else {
         for (unsigned seen = g0;;) {
-          seen = wait_change(gen_, seen);
+          seen = wait_change(gen_, seen, spin_rounds(nt));
           if (quit_.load(std::memory_order_relaxed)) break;
           fn_(ctx_, t, nt);
           done_.wait(nt);
