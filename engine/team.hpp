@@ -66,8 +66,8 @@ class SpinBarrier {
 // Inside hold(threads, loop) the team is held for the whole loop: its other threads wait for
 // each body (wait_change), so that a run() is a hand-over and a barrier (~0.4 us at 2
 // threads) instead of an OpenMP region's fork and join (3.4 us). Outside hold, run() opens a
-// region of omp_get_max_threads() threads; a team of one runs on the caller, in no region
-// (orphaned worksharing then runs whole loops). Bodies must not throw, nor call run().
+// region of omp_get_max_threads() threads; a team of one runs on the caller, in no region.
+// Bodies must not throw, nor call run().
 class Team {
  public:
   // Threads of the team run() uses now.
@@ -129,7 +129,6 @@ class Team {
   }
 
  private:
-
   int held_ = 0;  // threads held by hold(), 0 outside it; read and written by thread 0 only
   void* ctx_ = nullptr;
   void (*fn_)(void*, int, int) = nullptr;

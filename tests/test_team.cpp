@@ -17,9 +17,10 @@ using granaria::Team;
 
 namespace {
 
-// Rounds in which each thread writes its slot, waits, checks every slot, waits again. Returns
-// the number of slots seen with another round's value (0 when the barrier orders them).
-long barrier_mismatches(int threads, int rounds) {
+// Rounds in which each thread writes its slot, waits, checks every slot, waits again; thread
+// 0 first sleeps pause_ms, long enough for the others to block rather than spin. Returns the
+// number of slots seen with another round's value (0 when the barrier orders them).
+long barrier_mismatches(int threads, int rounds, int pause_ms = 0) {
   SpinBarrier bar;
   std::vector<long> slot(size_t(threads) * 16, -1);  // a cache line apart
   std::atomic<long> bad{0};
@@ -27,6 +28,7 @@ long barrier_mismatches(int threads, int rounds) {
   {
     const int t = omp_get_thread_num(), nt = omp_get_num_threads();
     for (int r = 0; r < rounds; ++r) {
+      if (t == 0 && pause_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(pause_ms));
       std::atomic_ref<long>(slot[size_t(t) * 16]).store(r, std::memory_order_relaxed);
       bar.wait(nt);
       for (int u = 0; u < nt; ++u)
@@ -124,20 +126,5 @@ TEST(Team, ThreadsThatBlockedAreWokenForTheNextJob) {
   });
   for (int u = 0; u < held; ++u) EXPECT_EQ(ran[size_t(u) * 16], kJobs) << "thread " << u;
 
-  SpinBarrier bar;
-  std::vector<long> slot(2 * 16, -1);
-  long bad = 0;
-#pragma omp parallel num_threads(2) reduction(+ : bad)
-  {
-    const int t = omp_get_thread_num(), nt = omp_get_num_threads();
-    for (int r = 0; r < 10; ++r) {
-      if (t == 0) std::this_thread::sleep_for(std::chrono::milliseconds(3));
-      std::atomic_ref<long>(slot[size_t(t) * 16]).store(r, std::memory_order_relaxed);
-      bar.wait(nt);
-      for (int u = 0; u < nt; ++u)
-        bad += std::atomic_ref<long>(slot[size_t(u) * 16]).load(std::memory_order_relaxed) != r;
-      bar.wait(nt);
-    }
-  }
-  EXPECT_EQ(bad, 0);
+  EXPECT_EQ(barrier_mismatches(2, 10, 3), 0);
 }
