@@ -995,11 +995,32 @@ class SimulationT final : public Simulation {
         physics::NormalResult r;
         Normal() {}
       } NR[kBlock];
-      for (int u = 0; u < cnt; ++u) {
-        const uint32_t s = sel[u];
-        History& h = S.hist[s];
-        h = S.old_live[s] ? S.old_hist[s] : History{};
-        ::new (static_cast<void*>(&NR[u].r)) physics::NormalResult(Law::normal_stage(pp_params_[mat[u]], G[u].g, h));
+      if constexpr (Law::solves) {
+        // The normal law's root solves side by side (JkrNormal::newton_side_by_side).
+        double sC[kBlock], sq[kBlock], sx[kBlock];
+        int su[kBlock], ns = 0;
+        bool first[kBlock];
+        for (int u = 0; u < cnt; ++u) {
+          const uint32_t s = sel[u];
+          History& h = S.hist[s];
+          h = S.old_live[s] ? S.old_hist[s] : History{};
+          physics::NormalResult& r = *::new (static_cast<void*>(&NR[u].r)) physics::NormalResult;
+          typename Law::Normal::Solve sv;
+          if (Law::normal_begin(pp_params_[mat[u]], G[u].g, h, r, sv, first[ns]))
+            sC[ns] = sv.C, sq[ns] = sv.q, sx[ns] = sv.x, su[ns++] = u;
+        }
+        Law::Normal::newton_side_by_side(sC, sq, sx, ns);
+        for (int v = 0; v < ns; ++v) {
+          const int u = su[v];
+          Law::normal_end(pp_params_[mat[u]], G[u].g, S.hist[sel[u]], NR[u].r, sx[v], first[v]);
+        }
+      } else {
+        for (int u = 0; u < cnt; ++u) {
+          const uint32_t s = sel[u];
+          History& h = S.hist[s];
+          h = S.old_live[s] ? S.old_hist[s] : History{};
+          ::new (static_cast<void*>(&NR[u].r)) physics::NormalResult(Law::normal_stage(pp_params_[mat[u]], G[u].g, h));
+        }
       }
       double prep[kBlock];
       if constexpr (Law::prepares)

@@ -58,6 +58,20 @@ struct ContactLaw {
     if (!nr.active) h = History{};
     return nr;
   }
+  // A normal law may split its compute() around a root solve (Normal::Solve, begin, end,
+  // newton_side_by_side: JKR): the engine then solves a block's contacts side by side.
+  static constexpr bool solves = requires { typename Normal::Solve; };
+  template <class S>
+  [[gnu::always_inline]] static bool normal_begin(const Params& p, const ContactGeom& g, History& h,
+                                                  NormalResult& r, S& s, bool& first) {
+    if (Normal::begin(p.normal, g, h.normal, r, s, first)) return true;
+    if (!r.active) h = History{};
+    return false;
+  }
+  [[gnu::always_inline]] static void normal_end(const Params& p, const ContactGeom& g, History& h,
+                                                NormalResult& r, double x, bool first) {
+    Normal::end(p.normal, g, h.normal, r, x, first);
+  }
   [[gnu::always_inline]] static double prepare_stage(const Params& p, const ContactGeom& g,
                                                      const NormalResult& nr, const History& h) {
     if constexpr (prepares) return nr.active ? Tangential::prepare(p.tangential, g, nr, h.tangential) : 0.0;

@@ -14,8 +14,13 @@
 // bonded at negative overlap down to alpha_f = -3 a_f^2 / R*, a_f^3 = pi gamma R*^2 / (4 E*)
 // (N = -5/9 Nc there, Thornton & Ning 1998 eq. 49) and breaks below it: the law then returns
 // active = false and the composite erases the whole history.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "physics/contact_geometry.hpp"
 #include "physics/material.hpp"
@@ -71,14 +76,29 @@ struct JkrNormal {
   // be below half an ulp (Newton's error after a step d is f''/(2 f') d^2 = 6 x^2 d^2 / f'), or,
   // after the first step, when x no longer decreases (the ill-conditioned end near x_f).
   // Returns x = sqrt(a) (compute() uses a^(3/2) = x^3); iterations: Newton steps taken.
+  struct Solve {
+    double C, q, x;  // f's coefficients and Newton's start
+  };
+  static Solve newton_start(const Params& p, double Rstar, double alpha, double a_guess) {
+    Solve s{2.0 * Rstar * p.sqrt_pg_over_E, alpha * Rstar, std::sqrt(a_guess)};
+    if (!(a_guess > 0.0 && 4.0 * s.x * s.x * s.x > s.C))  // no guess, or one left of x_f
+      s.x = std::sqrt(std::sqrt(std::abs(s.q))) + std::cbrt(s.C);
+    return s;
+  }
   static double contact_radius_sqrt(const Params& p, double Rstar, double alpha, double a_guess,
                                     int* iterations = nullptr) {
-    const double C = 2.0 * Rstar * p.sqrt_pg_over_E;
-    const double q = alpha * Rstar;
-    double x = std::sqrt(a_guess);
-    if (!(a_guess > 0.0 && 4.0 * x * x * x > C))  // no guess, or one left of x_f
-      x = std::sqrt(std::sqrt(std::abs(q))) + std::cbrt(C);
+    const Solve s = newton_start(p, Rstar, alpha, a_guess);
     int it = 0;
+    const double x = newton_loop(s.C, s.q, s.x, it);
+    if (iterations) *iterations = it;
+    return x;
+  }
+  static double contact_radius(const Params& p, double Rstar, double alpha, double a_guess = 0.0) {
+    const double x = contact_radius_sqrt(p, Rstar, alpha, a_guess);
+    return x * x;
+  }
+  // Newton from x, step it on (it > 0: past the first step).
+  static double newton_loop(double C, double q, double x, int& it) {
     for (; it < 200; ++it) {
       const double x3 = x * x * x;
       const double fp = 4.0 * x3 - C;
@@ -93,19 +113,83 @@ struct JkrNormal {
       x = xn;
       if (6.0 * x * d * d < 0x1p-54 * fp) break;  // the next correction < 2^-54 x
     }
-    if (iterations) *iterations = it;
     return x;
   }
-  static double contact_radius(const Params& p, double Rstar, double alpha, double a_guess = 0.0) {
-    const double x = contact_radius_sqrt(p, Rstar, alpha, a_guess);
-    return x * x;
+  // newton_loop for n solves side by side (the engine's block of contacts): step k of every
+  // solve, then step k + 1, for kSideSteps steps, with newton_loop's stops as selects; the
+  // solves still going then finish in newton_loop. The same steps, so the same bits, as one
+  // solve at a time, whose 2 to 5 dependent steps (an ADHE silo contact: 3 for 70%, 4 for 26%)
+  // each wait on a division and end in a stop the branch predictor often misses. it: steps
+  // that did not stop, per solve (may be null).
+  static constexpr int kSideSteps = 4;
+  static void newton_side_by_side(const double* __restrict C, const double* __restrict q,
+                                  double* __restrict x, int n, int* __restrict it = nullptr) {
+    int v = 0;
+#if defined(__SSE2__)
+    // Two solves per SSE2 register, each lane doing newton_loop's IEEE operations in its
+    // order (no FMA: -ffp-contract=off), so the lanes give the scalar bits.
+    const __m128d four = _mm_set1_pd(4.0), six = _mm_set1_pd(6.0), zero = _mm_setzero_pd();
+    const __m128d tiny = _mm_set1_pd(0x1p-54);
+    // Step k of every pair, then step k + 1: the pairs' chains of dependent steps overlap.
+    constexpr int kPairs = 8;
+    for (; v + 2 <= n;) {
+      const int np = std::min(kPairs, (n - v) / 2);
+      __m128d xv[kPairs], live[kPairs];
+      __m128i steps[kPairs];
+      for (int u = 0; u < np; ++u)
+        xv[u] = _mm_loadu_pd(x + v + 2 * u), live[u] = _mm_castsi128_pd(_mm_set1_epi32(-1)),
+        steps[u] = _mm_setzero_si128();
+      for (int k = 0; k < kSideSteps; ++k) {
+        int any = 0;
+        for (int u = 0; u < np; ++u) {
+          const __m128d c = _mm_loadu_pd(C + v + 2 * u), qq = _mm_loadu_pd(q + v + 2 * u);
+          const __m128d x3 = _mm_mul_pd(_mm_mul_pd(xv[u], xv[u]), xv[u]);
+          const __m128d fp = _mm_sub_pd(_mm_mul_pd(four, x3), c);
+          const __m128d f = _mm_sub_pd(_mm_sub_pd(_mm_mul_pd(x3, xv[u]), _mm_mul_pd(c, xv[u])), qq);
+          const __m128d d = _mm_div_pd(f, fp);  // not used where fp <= 0
+          const __m128d xn = _mm_sub_pd(xv[u], d);
+          __m128d rightward = _mm_cmpnlt_pd(xn, xv[u]);  // !(xn < x)
+          if (k == 0) rightward = _mm_and_pd(rightward, _mm_cmpge_pd(f, zero));
+          const __m128d take = _mm_andnot_pd(rightward, _mm_and_pd(live[u], _mm_cmpgt_pd(fp, zero)));
+          xv[u] = _mm_or_pd(_mm_and_pd(take, xn), _mm_andnot_pd(take, xv[u]));
+          const __m128d conv =
+              _mm_cmplt_pd(_mm_mul_pd(_mm_mul_pd(_mm_mul_pd(six, xn), d), d), _mm_mul_pd(tiny, fp));
+          live[u] = _mm_andnot_pd(conv, take);
+          steps[u] = _mm_sub_epi64(steps[u], _mm_castpd_si128(live[u]));  // a live lane is -1
+          any |= _mm_movemask_pd(live[u]);
+        }
+        if (any == 0) break;
+      }
+      for (int u = 0; u < np; ++u) {
+        _mm_storeu_pd(x + v + 2 * u, xv[u]);
+        const int lm = _mm_movemask_pd(live[u]);
+        alignas(16) int64_t st[2];
+        _mm_store_si128(reinterpret_cast<__m128i*>(st), steps[u]);
+        for (int l = 0; l < 2; ++l) {
+          const int w = v + 2 * u + l;
+          int s = int(st[l]);
+          if (lm >> l & 1) x[w] = newton_loop(C[w], q[w], x[w], s);
+          if (it) it[w] = s;
+        }
+      }
+      v += 2 * np;
+    }
+#endif
+    for (; v < n; ++v) {
+      int s = 0;
+      x[v] = newton_loop(C[v], q[v], x[v], s);
+      if (it) it[v] = s;
+    }
   }
 
-  [[gnu::always_inline]] static NormalResult compute(const Params& p, const ContactGeom& g, History& h) {
-    NormalResult r;
+  // compute() in two parts around the solve, so that the engine can solve a block of
+  // contacts side by side: begin() returns true when a solve is needed (s: its C, q and
+  // start), end() takes its root x. first: the touch step (for end()).
+  [[gnu::always_inline]] static bool begin(const Params& p, const ContactGeom& g, History& h,
+                                           NormalResult& r, Solve& s, bool& first) {
     const double alpha = g.overlap;
     if (!(p.gamma > 0.0)) {  // no surface energy: plain Hertz
-      if (alpha <= 0.0) return r;
+      if (alpha <= 0.0) return false;
       r.active = true;
       r.a = std::sqrt(g.Rstar * alpha);
       r.N = 4.0 * p.Estar * r.a * r.a * r.a / (3.0 * g.Rstar);
@@ -113,17 +197,21 @@ struct JkrNormal {
       r.dN = r.N - h.N_prev;
       if (h.N_prev == 0.0) r.a_onset = (2.0 / 3.0) * onset_fraction(g) * r.a;  // a ~ sqrt(t)
       h.N_prev = r.N;
-      return r;
+      return false;
     }
-    const bool first = h.bonded == 0;
+    first = h.bonded == 0;
     if (first) {
-      if (alpha <= 0.0) return r;  // approaching: no force, no snap-in
-      h.bonded = 1;                // first touch
+      if (alpha <= 0.0) return false;  // approaching: no force, no snap-in
+      h.bonded = 1;                    // first touch
     } else if (alpha < 0.0 && alpha < separation_overlap(p, g.Rstar)) {
-      return r;  // bond breaks: caller resets the history
+      return false;  // bond breaks: caller resets the history
     }
     r.active = true;
-    const double x = contact_radius_sqrt(p, g.Rstar, alpha, h.a_prev);
+    s = newton_start(p, g.Rstar, alpha, h.a_prev);
+    return true;
+  }
+  [[gnu::always_inline]] static void end(const Params& p, const ContactGeom& g, History& h,
+                                         NormalResult& r, double x, bool first) {
     const double a = x * x, x3 = x * x * x;  // x3 = a^(3/2)
     h.a_prev = a;
     r.a = a;
@@ -135,6 +223,15 @@ struct JkrNormal {
     r.dN = r.N - h.N_prev;
     if (first) r.a_onset = onset_fraction(g) * a;  // the radius snaps in at the touch
     h.N_prev = r.N;
+  }
+  [[gnu::always_inline]] static NormalResult compute(const Params& p, const ContactGeom& g, History& h) {
+    NormalResult r;
+    Solve s;
+    bool first = false;
+    if (begin(p, g, h, r, s, first)) {
+      int it = 0;
+      end(p, g, h, r, newton_loop(s.C, s.q, s.x, it), first);
+    }
     return r;
   }
   // Total (elastic + surface) energy along the JKR curve, U = int N dalpha from a = 0:

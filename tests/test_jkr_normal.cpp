@@ -1,7 +1,10 @@
 // JKR normal contact in Thornton's form (physics/jkr_normal.hpp), contact-physics.md §3.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <vector>
 
 #include "physics/jkr_normal.hpp"
 
@@ -137,4 +140,47 @@ TEST(Jkr, NewtonStopsNearSeparationWithinTheRootsConditioning) {
   }
   EXPECT_LE(worst_it, 40);
   EXPECT_LE(worst_err, 1.0);
+}
+
+// The engine solves a block's contacts side by side (newton_side_by_side, SSE2 lanes and
+// selects); each solve must take the plain loop's steps, so give its bits and step count.
+// Cases: warm starts a relative 1e-12 to 0.3 off the root (2 to 6 steps, past kSideSteps),
+// cold starts, starts left of the root (the first step moves right), overlaps near
+// separation (the loop stops on a rightward step), a start at x_f (f' = 0: no step), and
+// block sizes 0 to 37 (odd sizes leave a lone solve).
+TEST(Jkr, SideBySideSolvesTakeThePlainLoopsSteps) {
+  Rig r;
+  std::vector<double> C, q, x0;
+  auto add = [&](double alpha, double x) {
+    const auto s = JkrNormal::newton_start(r.p, r.Rstar, alpha, 0.0);
+    C.push_back(s.C), q.push_back(s.q), x0.push_back(x > 0.0 ? x : s.x);
+  };
+  uint64_t seed = 12345;
+  auto uni = [&seed] { return double((seed = seed * 6364136223846793005ull + 1442695040888963407ull) >> 11) * 0x1p-53; };
+  const double xf = std::cbrt(2.0 * r.Rstar * r.p.sqrt_pg_over_E / 4.0);
+  for (int k = 0; k < 400; ++k) {
+    const double alpha = r.alpha_f + (4.0 * r.unit - r.alpha_f) * uni();
+    const double root = JkrNormal::contact_radius_sqrt(r.p, r.Rstar, alpha, 0.0);
+    const double rel = std::pow(10.0, -12.0 + 11.5 * uni()) * (uni() < 0.5 ? -1.0 : 1.0);
+    add(alpha, root * (1.0 + rel));
+    if (k % 8 == 0) add(alpha, 0.0);  // cold start
+  }
+  for (double eps : {1e-12, 1e-9, 1e-6}) add(r.alpha_f * (1.0 - eps), 0.0);
+  add(r.alpha_f, xf);  // f'(x_f) = 0
+  int most = 0;
+  for (int n = 0; n <= 37; ++n) {
+    for (size_t b = 0; b + size_t(n) <= C.size(); b += size_t(n) + 1) {
+      std::vector<double> x(x0.begin() + long(b), x0.begin() + long(b) + n);
+      std::vector<int> it(size_t(n), -1);
+      JkrNormal::newton_side_by_side(C.data() + b, q.data() + b, x.data(), n, it.data());
+      for (int v = 0; v < n; ++v) {
+        int s = 0;
+        const double want = JkrNormal::newton_loop(C[b + size_t(v)], q[b + size_t(v)], x0[b + size_t(v)], s);
+        ASSERT_EQ(std::memcmp(&x[size_t(v)], &want, sizeof want), 0) << "solve " << b + size_t(v) << " of a block of " << n;
+        ASSERT_EQ(it[size_t(v)], s) << "solve " << b + size_t(v);
+        most = std::max(most, s);
+      }
+    }
+  }
+  EXPECT_GT(most, JkrNormal::kSideSteps);  // some solves went on in the plain loop
 }
