@@ -757,6 +757,10 @@ class SimulationT final : public Simulation {
   static constexpr uint64_t kSplitEvery = 8;        // steps between recomputed shares (split_work)
   static constexpr uint64_t kLawCost = 20;  // instructions of a law / of a range test, about
   static constexpr size_t kPrefetchBytes = size_t(8) << 20;  // slot histories and forces
+  // A new contact's history. Slots copy from a pointer to it or to last step's: the value
+  // form (old ? old_hist : History{}) built a temporary whose parts GCC stored separately and
+  // then read whole, a failed store-to-load forward per contact (perf: 9% of ADHE's pair loop).
+  inline static const History kFreshHistory{};
   // The threads' shares of the pair loop and of the gather and integration, and their chunks
   // (ChunkQueue), for nt threads; before the Team body that takes them. Thread t's share of
   // the slots is blocks [B_t, B_t+1), of the particles the rows from blk_row[B_t] on: the
@@ -1003,7 +1007,7 @@ class SimulationT final : public Simulation {
         for (int u = 0; u < cnt; ++u) {
           const uint32_t s = sel[u];
           History& h = S.hist[s];
-          h = S.old_live[s] ? S.old_hist[s] : History{};
+          h = *(S.old_live[s] ? &S.old_hist[s] : &kFreshHistory);
           physics::NormalResult& r = *::new (static_cast<void*>(&NR[u].r)) physics::NormalResult;
           typename Law::Normal::Solve sv;
           if (Law::normal_begin(pp_params_[mat[u]], G[u].g, h, r, sv, first[ns]))
@@ -1018,7 +1022,7 @@ class SimulationT final : public Simulation {
         for (int u = 0; u < cnt; ++u) {
           const uint32_t s = sel[u];
           History& h = S.hist[s];
-          h = S.old_live[s] ? S.old_hist[s] : History{};
+          h = *(S.old_live[s] ? &S.old_hist[s] : &kFreshHistory);
           ::new (static_cast<void*>(&NR[u].r)) physics::NormalResult(Law::normal_stage(pp_params_[mat[u]], G[u].g, h));
         }
       }
@@ -1063,7 +1067,7 @@ class SimulationT final : public Simulation {
         continue;
       }
       History& h = S.w_hist[k];
-      h = S.w_old_live[k] ? S.w_old_hist[k] : History{};
+      h = *(S.w_old_live[k] ? &S.w_old_hist[k] : &kFreshHistory);
       const double r = st_.radius[p];
       g.Rstar = r;
       g.mstar = st_.mass[p];
