@@ -757,9 +757,9 @@ class SimulationT final : public Simulation {
   static constexpr uint64_t kSplitEvery = 8;        // steps between recomputed shares (split_work)
   static constexpr uint64_t kLawCost = 20;  // instructions of a law / of a range test, about
   static constexpr size_t kPrefetchBytes = size_t(8) << 20;  // slot histories and forces
-  // A new contact's history. Slots copy from a pointer to it or to last step's: the value
-  // form (old ? old_hist : History{}) built a temporary whose parts GCC stored separately and
-  // then read whole, a failed store-to-load forward per contact (perf: 9% of ADHE's pair loop).
+  // A new contact's history (initialised before main, not for use before it). Slots copy
+  // from a pointer to it or to last step's: the ternary's temporary cost a failed
+  // store-to-load forward per contact (GCC stores its parts, then loads it whole).
   inline static const History kFreshHistory{};
   // The threads' shares of the pair loop and of the gather and integration, and their chunks
   // (ChunkQueue), for nt threads; before the Team body that takes them. Thread t's share of

@@ -18,7 +18,7 @@
 #include <cmath>
 #include <cstdint>
 
-#if defined(__SSE2__)
+#if defined(__SSE2_MATH__)
 #include <emmintrin.h>
 #endif
 
@@ -67,17 +67,11 @@ struct JkrNormal {
     return 1.25 * std::abs(separation_overlap(p, Rstar_max));
   }
 
-  // Stable-branch contact radius for an overlap alpha >= alpha_f. With x = sqrt(a):
-  // f(x) = x^4 - C x - alpha R* = 0, C = 2 R* sqrt(pi gamma / E*). f is convex, and increasing
-  // for x > x_f = (C/4)^(1/3). Newton from any start right of x_f reaches the root: from the
-  // left one step overshoots to the right (convexity), from the right it decreases
-  // monotonically. Start: sqrt(a_guess) (last step's radius) if right of x_f, else
-  // x0 = (|alpha| R*)^(1/4) + C^(1/3), where f(x0) >= 0. Stops when the next correction would
-  // be below half an ulp (Newton's error after a step d is f''/(2 f') d^2 = 6 x^2 d^2 / f'), or,
-  // after the first step, when x no longer decreases (the ill-conditioned end near x_f).
-  // Returns x = sqrt(a) (compute() uses a^(3/2) = x^3); iterations: Newton steps taken.
+  // Newton's start for the stable-branch contact radius (below): f's coefficients, and
+  // sqrt(a_guess) (last step's radius) if right of x_f, else x0 = (|alpha| R*)^(1/4) + C^(1/3),
+  // where f(x0) >= 0.
   struct Solve {
-    double C, q, x;  // f's coefficients and Newton's start
+    double C, q, x;
   };
   static Solve newton_start(const Params& p, double Rstar, double alpha, double a_guess) {
     Solve s{2.0 * Rstar * p.sqrt_pg_over_E, alpha * Rstar, std::sqrt(a_guess)};
@@ -85,6 +79,14 @@ struct JkrNormal {
       s.x = std::sqrt(std::sqrt(std::abs(s.q))) + std::cbrt(s.C);
     return s;
   }
+  // Stable-branch contact radius for an overlap alpha >= alpha_f. With x = sqrt(a):
+  // f(x) = x^4 - C x - alpha R* = 0, C = 2 R* sqrt(pi gamma / E*). f is convex, and increasing
+  // for x > x_f = (C/4)^(1/3). Newton from any start right of x_f reaches the root: from the
+  // left one step overshoots to the right (convexity), from the right it decreases
+  // monotonically. Stops when the next correction would be below half an ulp (Newton's error
+  // after a step d is f''/(2 f') d^2 = 6 x^2 d^2 / f'), or, after the first step, when x no
+  // longer decreases (the ill-conditioned end near x_f). Returns x = sqrt(a) (compute() uses
+  // a^(3/2) = x^3); iterations: the steps that did not stop it (newton_loop).
   static double contact_radius_sqrt(const Params& p, double Rstar, double alpha, double a_guess,
                                     int* iterations = nullptr) {
     const Solve s = newton_start(p, Rstar, alpha, a_guess);
@@ -97,9 +99,11 @@ struct JkrNormal {
     const double x = contact_radius_sqrt(p, Rstar, alpha, a_guess);
     return x * x;
   }
-  // Newton from x, step it on (it > 0: past the first step).
+  // Newton from x; it counts the steps that did not stop it (cap kMaxSteps), it > 0: past
+  // the first step.
+  static constexpr int kMaxSteps = 200;
   static double newton_loop(double C, double q, double x, int& it) {
-    for (; it < 200; ++it) {
+    for (; it < kMaxSteps; ++it) {
       const double x3 = x * x * x;
       const double fp = 4.0 * x3 - C;
       if (!(fp > 0.0)) break;  // reached x_f (double root at alpha = alpha_f)
@@ -115,19 +119,17 @@ struct JkrNormal {
     }
     return x;
   }
-  // newton_loop for n solves side by side (the engine's block of contacts): step k of every
-  // solve, then step k + 1, for kSideSteps steps, with newton_loop's stops as selects; the
-  // solves still going then finish in newton_loop. The same steps, so the same bits, as one
-  // solve at a time, whose 2 to 5 dependent steps (an ADHE silo contact: 3 for 70%, 4 for 26%)
-  // each wait on a division and end in a stop the branch predictor often misses. it: steps
-  // that did not stop, per solve (may be null).
+  // newton_loop for n solves, two per SSE2 register: step k of all, then step k + 1, for
+  // kSideSteps steps, the stops as masks; solves still going finish in newton_loop. The same
+  // operations per lane (no FMA: -ffp-contract=off), so the same bits and counts. A stopped
+  // lane still divides (it may raise the divide-by-zero flag; nothing traps). it: per solve,
+  // the steps that did not stop it (may be null).
   static constexpr int kSideSteps = 4;
+  static_assert(kSideSteps < kMaxSteps);
   static void newton_side_by_side(const double* __restrict C, const double* __restrict q,
                                   double* __restrict x, int n, int* __restrict it = nullptr) {
     int v = 0;
-#if defined(__SSE2__)
-    // Two solves per SSE2 register, each lane doing newton_loop's IEEE operations in its
-    // order (no FMA: -ffp-contract=off), so the lanes give the scalar bits.
+#if defined(__SSE2_MATH__)  // and so scalar doubles in SSE2 too, not x87
     const __m128d four = _mm_set1_pd(4.0), six = _mm_set1_pd(6.0), zero = _mm_setzero_pd();
     const __m128d tiny = _mm_set1_pd(0x1p-54);
     // Step k of every pair, then step k + 1: the pairs' chains of dependent steps overlap.
@@ -168,7 +170,7 @@ struct JkrNormal {
         for (int l = 0; l < 2; ++l) {
           const int w = v + 2 * u + l;
           int s = int(st[l]);
-          if (lm >> l & 1) x[w] = newton_loop(C[w], q[w], x[w], s);
+          if ((lm >> l) & 1) x[w] = newton_loop(C[w], q[w], x[w], s);
           if (it) it[w] = s;
         }
       }

@@ -3,10 +3,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
+#include <limits>
 #include <vector>
 
+#include "physics/contact_law.hpp"
 #include "physics/jkr_normal.hpp"
+#include "physics/thornton_adhesive_tangential.hpp"
 
 using namespace granaria;
 using namespace granaria::physics;
@@ -142,45 +146,129 @@ TEST(Jkr, NewtonStopsNearSeparationWithinTheRootsConditioning) {
   EXPECT_LE(worst_err, 1.0);
 }
 
-// The engine solves a block's contacts side by side (newton_side_by_side, SSE2 lanes and
-// selects); each solve must take the plain loop's steps, so give its bits and step count.
-// Cases: warm starts a relative 1e-12 to 0.3 off the root (2 to 6 steps, past kSideSteps),
-// cold starts, starts left of the root (the first step moves right), overlaps near
-// separation (the loop stops on a rightward step), a start at x_f (f' = 0: no step), and
-// block sizes 0 to 37 (odd sizes leave a lone solve).
+// The engine solves a block's contacts side by side (newton_side_by_side: SSE2 lanes and
+// masks); each solve must take the plain loop's steps, so give its bits and step count.
+// Cases: warm starts 1e-12 to 0.3 off the root (1 to 9 steps: past kSideSteps), starts left
+// of the root (the first step moves right), cold starts, warm and cold starts near
+// separation (the loop stops on a rightward step), starts at and just right of x_f (f' <= 0
+// and f' > 0 by an ulp), non-finite inputs and x = 0; blocks of 0 to 37 (odd sizes leave a
+// lone solve to the scalar loop).
 TEST(Jkr, SideBySideSolvesTakeThePlainLoopsSteps) {
   Rig r;
   std::vector<double> C, q, x0;
+  auto add_cq = [&](double c, double qq, double x) { C.push_back(c), q.push_back(qq), x0.push_back(x); };
   auto add = [&](double alpha, double x) {
     const auto s = JkrNormal::newton_start(r.p, r.Rstar, alpha, 0.0);
-    C.push_back(s.C), q.push_back(s.q), x0.push_back(x > 0.0 ? x : s.x);
+    add_cq(s.C, s.q, x > 0.0 ? x : s.x);
   };
   uint64_t seed = 12345;
-  auto uni = [&seed] { return double((seed = seed * 6364136223846793005ull + 1442695040888963407ull) >> 11) * 0x1p-53; };
-  const double xf = std::cbrt(2.0 * r.Rstar * r.p.sqrt_pg_over_E / 4.0);
+  auto uni = [&seed] {
+    seed = seed * 6364136223846793005ull + 1442695040888963407ull;
+    return double(seed >> 11) * 0x1p-53;
+  };
+  const double Cr = 2.0 * r.Rstar * r.p.sqrt_pg_over_E;
   for (int k = 0; k < 400; ++k) {
     const double alpha = r.alpha_f + (4.0 * r.unit - r.alpha_f) * uni();
     const double root = JkrNormal::contact_radius_sqrt(r.p, r.Rstar, alpha, 0.0);
-    const double rel = std::pow(10.0, -12.0 + 11.5 * uni()) * (uni() < 0.5 ? -1.0 : 1.0);
+    const double mag = std::pow(10.0, -12.0 + 11.5 * uni());
+    const double rel = uni() < 0.5 ? -mag : mag;
     add(alpha, root * (1.0 + rel));
     if (k % 8 == 0) add(alpha, 0.0);  // cold start
   }
-  for (double eps : {1e-12, 1e-9, 1e-6}) add(r.alpha_f * (1.0 - eps), 0.0);
-  add(r.alpha_f, xf);  // f'(x_f) = 0
-  int most = 0;
+  for (double eps : {1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-3}) {
+    const double alpha = r.alpha_f * (1.0 - eps);
+    const double root = JkrNormal::contact_radius_sqrt(r.p, r.Rstar, alpha, 0.0);
+    add(alpha, 0.0);
+    for (double rel : {-1e-9, 1e-9, 1e-4}) add(alpha, root * (1.0 + rel));
+  }
+  // x_f: the largest x with f'(x) = 4 x^3 - C <= 0 (no step), and the next double (a step
+  // from f' of an ulp or so).
+  double xf = std::cbrt(Cr / 4.0);
+  while (4.0 * xf * xf * xf - Cr > 0.0) xf = std::nextafter(xf, 0.0);
+  while (!(4.0 * std::nextafter(xf, 1.0) * std::nextafter(xf, 1.0) * std::nextafter(xf, 1.0) - Cr > 0.0))
+    xf = std::nextafter(xf, 1.0);
+  for (double alpha : {r.alpha_f, 0.5 * r.alpha_f, r.unit}) {
+    add(alpha, xf);
+    add(alpha, std::nextafter(xf, 1.0));
+  }
+  const double inf = std::numeric_limits<double>::infinity(), nan = std::nan("");
+  add_cq(Cr, nan, 1e-3), add_cq(Cr, 0.0, nan), add_cq(Cr, 0.0, inf), add_cq(inf, 0.0, 1e-3), add_cq(Cr, 0.0, 0.0);
+  int x_f_steps = -1, most_in_lanes = 0;
   for (int n = 0; n <= 37; ++n) {
     for (size_t b = 0; b + size_t(n) <= C.size(); b += size_t(n) + 1) {
       std::vector<double> x(x0.begin() + long(b), x0.begin() + long(b) + n);
       std::vector<int> it(size_t(n), -1);
       JkrNormal::newton_side_by_side(C.data() + b, q.data() + b, x.data(), n, it.data());
       for (int v = 0; v < n; ++v) {
+        const size_t w = b + size_t(v);
         int s = 0;
-        const double want = JkrNormal::newton_loop(C[b + size_t(v)], q[b + size_t(v)], x0[b + size_t(v)], s);
-        ASSERT_EQ(std::memcmp(&x[size_t(v)], &want, sizeof want), 0) << "solve " << b + size_t(v) << " of a block of " << n;
-        ASSERT_EQ(it[size_t(v)], s) << "solve " << b + size_t(v);
-        most = std::max(most, s);
+        const double want = JkrNormal::newton_loop(C[w], q[w], x0[w], s);
+        ASSERT_EQ(std::memcmp(&x[size_t(v)], &want, sizeof want), 0) << "solve " << w << " of a block of " << n;
+        ASSERT_EQ(it[size_t(v)], s) << "solve " << w;
+        if (v < n - n % 2) most_in_lanes = std::max(most_in_lanes, s);  // a lane, not the lone tail
+        if (x0[w] == xf && q[w] == r.alpha_f * r.Rstar) x_f_steps = s;
       }
     }
   }
-  EXPECT_GT(most, JkrNormal::kSideSteps);  // some solves went on in the plain loop
+  EXPECT_EQ(x_f_steps, 0);                             // f'(x_f) <= 0: no step
+  EXPECT_GT(most_in_lanes, JkrNormal::kSideSteps);     // lanes went on in the plain loop
+}
+
+// The engine's route (ContactLaw::normal_begin, the block's solves side by side,
+// normal_end) against normal_stage, bit for bit in the result and the history, over five
+// contacts loaded at once: approach without snap-in, touch, loading, unloading past alpha_f
+// (the bond breaks and the history is reset), a new touch (14 touches, 13 breaks); and a
+// pair without surface energy (the Hertz path).
+TEST(Jkr, BlockRouteEqualsNormalStage) {
+  using Law = ContactLaw<JkrNormal, ThorntonAdhesiveTangential>;
+  Rig r;
+  Material m;
+  m.density = 2650, m.youngs_modulus = 7e10, m.poisson_ratio = 0.25, m.surface_energy = 0.01;
+  const Law::Params pj = Law::Params::from(mix(m, m, 0.35, 0.01));
+  m.surface_energy = 0.0;
+  const Law::Params p0 = Law::Params::from(mix(m, m, 0.35, 0.0));
+  constexpr int kC = 5;
+  Law::History ha[kC], hb[kC];
+  for (int c = 0; c < kC; ++c) ha[c].tangential.a_prev = hb[c].tangential.a_prev = 1.0;  // to see resets
+  auto same = [](double u, double v) { return std::memcmp(&u, &v, sizeof u) == 0; };
+  int touches = 0, breaks = 0, solves = 0;
+  double prev[kC] = {};
+  for (int step = 0; step < 4000; ++step) {
+    ContactGeom g[kC];
+    NormalResult ra[kC], rb[kC];
+    const Law::Params* pp[kC];
+    bool first[kC];
+    double sc[kC], sq[kC], sx[kC];
+    int su[kC], ns = 0;
+    for (int c = 0; c < kC; ++c) {
+      const double t = 0.003 * step * (1.0 + 0.37 * c) + c;
+      const double alpha = r.unit * (1.2 * std::sin(t) + 0.4 - 0.1 * c);  // dips below alpha_f
+      g[c].overlap = alpha, g[c].Rstar = r.Rstar, g[c].n = Vec3(1, 0, 0), g[c].dt = 1.0;
+      g[c].vn = -(alpha - prev[c]), prev[c] = alpha;
+      pp[c] = c == kC - 1 ? &p0 : &pj;
+      const bool was = ha[c].normal.bonded != 0;
+      ra[c] = Law::normal_stage(*pp[c], g[c], ha[c]);  // one contact at a time
+      touches += !was && ha[c].normal.bonded != 0, breaks += was && ha[c].normal.bonded == 0;
+      JkrNormal::Solve sv;  // the engine's route
+      if (Law::normal_begin(*pp[c], g[c], hb[c], rb[c], sv, first[ns]))
+        sc[ns] = sv.C, sq[ns] = sv.q, sx[ns] = sv.x, su[ns++] = c;
+    }
+    JkrNormal::newton_side_by_side(sc, sq, sx, ns);
+    solves += ns;
+    for (int v = 0; v < ns; ++v) Law::normal_end(*pp[su[v]], g[su[v]], hb[su[v]], rb[su[v]], sx[v], first[v]);
+    for (int c = 0; c < kC; ++c) {
+      const NormalResult &x = ra[c], &y = rb[c];
+      ASSERT_EQ(x.active, y.active) << "contact " << c << " step " << step;
+      ASSERT_TRUE(same(x.N, y.N) && same(x.a, y.a) && same(x.kn, y.kn) && same(x.Nc, y.Nc) &&
+                  same(x.dN, y.dN) && same(x.a_onset, y.a_onset))
+          << "contact " << c << " step " << step;
+      const JkrNormal::History &u = ha[c].normal, &w = hb[c].normal;
+      ASSERT_EQ(u.bonded, w.bonded) << "contact " << c << " step " << step;
+      ASSERT_TRUE(same(u.N_prev, w.N_prev) && same(u.a_prev, w.a_prev)) << "contact " << c << " step " << step;
+      ASSERT_TRUE(same(ha[c].tangential.a_prev, hb[c].tangential.a_prev)) << "contact " << c << " step " << step;
+    }
+  }
+  EXPECT_GT(touches, 8);
+  EXPECT_GT(breaks, 4);
+  EXPECT_GT(solves, 5000);
 }
