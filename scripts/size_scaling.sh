@@ -3,6 +3,12 @@
 # HARD spheres (0.6 mm) on grid sites 1.02 diameters apart, random velocities of 0.5 m/s, no
 # gravity, Hertz + Mindlin-Deresiewicz, 0.2 dt_R; the same density at every N. Printed, not
 # asserted. Usage: scripts/size_scaling.sh [THREADS] [STEPS] [N ...]  (default 1 400 5000 50000 500000)
+# Each N runs for S and for 2 S steps from the same start, the same physical times at every N
+# (the gas's contacts change with time: 195, 266, 309, 225 among 5,000 spheres at steps 200,
+# 400, 800, 1,600); "steady" is the extra S steps, (wall(2 S) - wall(S)) / (S N), in which the set-up
+# (filling, the first list build, the first touch of the buffers) cancels; the median of
+# REPEAT = max(1, 50,000 / N) pairs. "whole" is wall(2 S) / (2 S N), set-up included. The peak
+# RSS is the longer run's.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 THREADS=${1:-1}
@@ -12,13 +18,18 @@ SIZES=("$@")
 [ ${#SIZES[@]} -gt 0 ] || SIZES=(5000 50000 500000)
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-printf '%-9s %8s %14s %10s %12s %12s\n' particles threads p-steps/s ns/p-step peak_RSS_MB KB/particle
+printf '%-9s %8s %8s %14s %14s %12s %12s\n' particles threads steps 'whole ns/p-s' 'steady ns/p-s' peak_RSS_MB KB/particle
 for n in "${SIZES[@]}"; do
   side=$(/usr/bin/python3 -c "import math;print(math.ceil($n ** (1/3)) * 0.612e-3)")
-  cat > "$tmp/c$n.toml" <<TOML
+  s1=$STEPS
+  reps=$(( n < 50000 ? 50000 / n : 1 ))
+  rm -f "$tmp/wall$n"
+  for rep in $(seq "$reps"); do
+  for steps in $s1 $(( 2 * s1 )); do
+    cat > "$tmp/c$n.toml" <<TOML
 [run]
 dimension = 3
-steps = $STEPS
+steps = $steps
 progress_interval_s = 1000.0
 [time]
 dt_fraction = 0.2
@@ -44,9 +55,20 @@ region_hi = [$side, $side, $side]
 velocity_jitter = 0.5
 classes = [ { diameter = 0.6e-3, count = $n } ]
 TOML
-  /usr/bin/time -f "%M" -o "$tmp/rss$n" build/granaria run "$tmp/c$n.toml" --threads "$THREADS" \
-      --out "$tmp/r$n" > "$tmp/log$n" 2>&1 || { echo "N = $n failed:"; tail -3 "$tmp/log$n"; exit 1; }
-  rate=$(/usr/bin/python3 -c "import json;print(json.load(open('$tmp/r$n/summary.json'))['particle_steps_per_s'])")
-  rss=$(cat "$tmp/rss$n")
-  /usr/bin/python3 -c "print('%-9d %8d %14.4g %10.1f %12.1f %12.3f' % ($n, $THREADS, $rate, 1e9/$rate, $rss/1024, $rss/$n))"
+    rm -rf "$tmp/r$n"
+    /usr/bin/time -f "%M" -o "$tmp/rss$n" build/granaria run "$tmp/c$n.toml" --threads "$THREADS" \
+        --out "$tmp/r$n" > "$tmp/log$n" 2>&1 || { echo "N = $n failed:"; tail -3 "$tmp/log$n"; exit 1; }
+    /usr/bin/python3 -c "import json;print(json.load(open('$tmp/r$n/summary.json'))['wall_s'])" >> "$tmp/wall$n"
+  done
+  done
+  /usr/bin/python3 - "$n" "$THREADS" "$s1" "$(cat "$tmp/rss$n")" $(cat "$tmp/wall$n") <<'PY'
+import statistics, sys
+n, th, s1, rss = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+w = [float(x) for x in sys.argv[5:]]
+w1, w2 = w[0::2], w[1::2]
+whole = statistics.median(w2) / (2 * s1 * n)
+steady = statistics.median(b - a for a, b in zip(w1, w2)) / (s1 * n)
+print('%-9d %8d %8d %14.1f %14.1f %12.1f %12.3f' % (n, th, 2 * s1, 1e9 * whole, 1e9 * steady,
+      rss / 1024, rss / n))
+PY
 done
