@@ -405,13 +405,30 @@ class SimulationT final : public Simulation {
     changed = changed || !compare;
     max_disp2_ = d2max;
     if (bad < n) {
+      const long p = bad;
+      const double speed = std::sqrt(st_.vx[p] * st_.vx[p] + st_.vy[p] * st_.vy[p] + st_.vz[p] * st_.vz[p]);
+      const bool finite = std::isfinite(st_.x[p]) && std::isfinite(st_.y[p]) && std::isfinite(st_.z[p]) &&
+                          std::isfinite(speed);
+      // A finite particle that moved at most a tenth of its radius in its last step flew out
+      // of the box: a blown-up step throws particles radii or more.
+      const double radii_a_step = speed * dt_ / st_.radius[p];
+      const bool flew = finite && radii_a_step <= 0.1;
       std::ostringstream m;
       m.precision(9);
-      m << "particle id " << st_.id[bad] << " left the domain or became non-finite at step "
-        << step_ << ": position (" << st_.x[bad] << ", " << st_.y[bad] << ", " << st_.z[bad]
-        << "), velocity (" << st_.vx[bad] << ", " << st_.vy[bad] << ", " << st_.vz[bad]
-        << ") -- the time step may be too large, or domain.lo/domain.hi too small";
-      throw RunError(m.str());
+      m << "particle id " << st_.id[p] << (finite ? " left the domain" : " left the domain or became non-finite")
+        << " at step " << step_ << ": position (" << st_.x[p] << ", " << st_.y[p] << ", " << st_.z[p]
+        << "), velocity (" << st_.vx[p] << ", " << st_.vy[p] << ", " << st_.vz[p] << ")";
+      if (finite) {
+        m << ", domain.lo (" << spec_.lo[0] << ", " << spec_.lo[1] << ", " << spec_.lo[2] << "), domain.hi ("
+          << spec_.hi[0] << ", " << spec_.hi[1] << ", " << spec_.hi[2] << "); it moved " << radii_a_step
+          << " radii a step";
+      }
+      if (flew)
+        m << " -- a flight the time step resolves, not a blow-up: enlarge domain.lo/domain.hi or close "
+             "the scene with walls";
+      else
+        m << " -- the time step may be too large, or domain.lo/domain.hi too small";
+      throw RunError(m.str(), !flew);
     }
     if (!changed) return;
     cell_.swap(cell_new_);

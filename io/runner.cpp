@@ -191,8 +191,9 @@ RunOutcome drive(RunContext& ctx) {
     out.exit_reason = "blow_up";
     out.exit_code = kBlowUp;
     log->error("{}", error);
-    log->error("suggested dt: at most {:.3g} x the Rayleigh step (now {:.3g})",
-               std::min(0.5, 0.5 * rc.dt_fraction), rc.dt_fraction);
+    if (e.step_related())
+      log->error("suggested dt: at most {:.3g} x the Rayleigh step (now {:.3g})",
+                 std::min(0.5, 0.5 * rc.dt_fraction), rc.dt_fraction);
     out.diagnostic_checkpoint = write_diagnostic(ctx, sim);
   }
   // Always at the end of a run, unless it blew up (a non-physical state is no restart point).

@@ -246,6 +246,45 @@ TEST(Determinism, ParticleMovedOutOfTheDomainBetweenStepsIsReported) {
   EXPECT_EQ(sim->step(), 200u);
 }
 
+// A particle that leaves the domain: the message names it and the domain. One that flies out
+// at a speed the step resolves (0.05 radii a step) is the scene's bounds, not the time step
+// (step_related false); one thrown 5 radii in a step may be a blow-up (step_related true).
+// Either way the run stops before the step that would move anything.
+TEST(Domain, FlightOutIsNotBlamedOnTheStepButAThrowIs) {
+  for (double radii_a_step : {0.05, 5.0}) {
+    SceneSpec s;
+    s.dim = 2;
+    s.materials = {hard()};
+    s.tangential_law = "mindlin_deresiewicz";
+    s.gravity = Vec3::Zero();
+    const double r = 0.5 * kDiam[0];
+    s.lo = Vec3::Zero();
+    s.hi = Vec3(40 * r, 40 * r, 1.0);
+    ParticleSpec still, flyer;
+    still.x = Vec3(10 * r, 10 * r, 0.0), still.radius = r;
+    flyer.x = Vec3(30 * r, 30 * r, 0.0), flyer.radius = r;
+    s.particles = {still, flyer};
+    s.dt = 0.2 * rayleigh_time_step(s);
+    s.particles[1].v = Vec3(radii_a_step * r / s.dt, 0.0, 0.0);  // towards hi[0], 10 r away
+    auto sim = make_simulation(s);
+    try {
+      sim->run(1000, {});
+      FAIL() << "no error for a particle leaving the domain";
+    } catch (const RunError& e) {
+      const std::string m = e.what();
+      EXPECT_NE(m.find("left the domain"), std::string::npos) << m;
+      EXPECT_NE(m.find("domain.hi"), std::string::npos) << m;
+      EXPECT_EQ(e.step_related(), radii_a_step > 0.1) << m;
+      EXPECT_EQ(m.find("time step may be too large") != std::string::npos, radii_a_step > 0.1) << m;
+      // Its centre crossed the 10 radii to domain.hi in 10 / radii_a_step steps (the next
+      // step's sort finds it there).
+      EXPECT_NEAR(double(sim->step()), 10.0 / radii_a_step, 1.0) << m;
+      const std::vector<double>& x = sim->particles().x;
+      EXPECT_GT(*std::max_element(x.begin(), x.end()), s.hi[0]) << m;
+    }
+  }
+}
+
 // position_lower_bound: the exact minimum after a step (2D and 3D, every axis), still a bound
 // after a removal, and the minimum now after particles_mut.
 TEST(Determinism, PositionLowerBoundIsTheMinimumAfterAStep) {
