@@ -578,7 +578,7 @@ class SimulationT final : public Simulation {
     const long nx = ncell_[0], ny = ncell_[1], nz = ncell_[2];
     // A superset of the step's test (r_i + r_j) + range, whatever the rounding, for skin 0.
     const double range_skin = (range_ + skin_) * (1.0 + 1e-12) + 1e-12 * rmax_;
-    nb_tl_.resize(nt);
+    nb_tl_.resize(nt), row_cnt_.resize(size_t(nt));
     int team = 1;
     pool_.run([&](int t, int nt) {  // the team may be smaller
       const long b = n * t / nt, e = n * (t + 1) / nt;
@@ -642,12 +642,17 @@ class SimulationT final : public Simulation {
     S.blk_row.resize(S.blk.size() + 1);
     S.blk_row.back() = uint32_t(n);
     S.g_start.assign(n + 1, 0);
-    std::vector<uint32_t> fill;
-    auto bump = [](uint32_t& c) { return std::atomic_ref<uint32_t>(c).fetch_add(1, std::memory_order_relaxed); };
-    // In parallel: the slots (history by key), the rows' counts, then each row's entries in
-    // any order, sorted by partner id -- unique in a row, so the order is too.
+    // In parallel: the slots (history by key) and each thread's count of its slots' entries
+    // per row; one thread turns the counts into each row's start and each thread's first
+    // entry in each row; each thread places its slots' entries; then each row's entries are
+    // sorted by partner id -- unique in a row, so the order is too. No atomics: a locked
+    // increment costs even on one thread, and a row both threads count bounces its line
+    // between the cores (SOFT's builds: -12% at 1 thread, -10% at 2).
     pool_.run([&](int t, int nt) {
-      for (long l = nl * t / nt, le = nl * (t + 1) / nt; l < le; ++l) {
+      std::vector<uint32_t>& cnt = row_cnt_[size_t(t)];
+      cnt.assign(size_t(n), 0);
+      const long l0 = nl * t / nt, l1 = nl * (t + 1) / nt;
+      for (long l = l0; l < l1; ++l) {
         const std::vector<uint32_t>& ab = nb_tl_[l];
         size_t k = off[l];
         for (size_t u = 0; u < ab.size(); u += 2, ++k) {
@@ -658,19 +663,27 @@ class SimulationT final : public Simulation {
           const int64_t old = src.find(S.a[k], S.b[k]);
           if (old >= 0 && (from_stash || sl_.old_live[old]))
             S.old_hist[k] = src_h[old], S.old_live[k] = 1;
-          bump(S.g_start[p + 1]), bump(S.g_start[q + 1]);
+          ++cnt[p], ++cnt[q];
           if (k % kBlock == 0) S.blk_row[k / kBlock] = p;
         }
       }
       bar_.wait(nt);
       if (t == 0) {
-        for (long r = 0; r < n; ++r) S.g_start[r + 1] += S.g_start[r];
-        S.g_list.resize(S.g_start[n]);
-        fill.assign(S.g_start.begin(), S.g_start.end() - 1);
+        uint32_t run = 0;
+        for (long r = 0; r < n; ++r) {
+          S.g_start[r] = run;
+          for (int u = 0; u < nt; ++u) {
+            uint32_t& c = row_cnt_[size_t(u)][size_t(r)];
+            const uint32_t here = c;
+            c = run, run += here;
+          }
+        }
+        S.g_start[n] = run;
+        S.g_list.resize(run);
       }
       bar_.wait(nt);
-      for (size_t s = m * size_t(t) / size_t(nt), se = m * size_t(t + 1) / size_t(nt); s < se; ++s)
-        S.g_list[bump(fill[S.ri[s]])] = uint32_t(2 * s), S.g_list[bump(fill[S.rj[s]])] = uint32_t(2 * s + 1);
+      for (size_t s = off[l0]; s < off[l1]; ++s)
+        S.g_list[cnt[S.ri[s]]++] = uint32_t(2 * s), S.g_list[cnt[S.rj[s]]++] = uint32_t(2 * s + 1);
       bar_.wait(nt);
       auto partner = [&S](uint32_t e) { return (e & 1) ? S.a[e >> 1] : S.b[e >> 1]; };
       for (long r = n * t / nt, re = n * (t + 1) / nt; r < re; ++r)  // insertion sort: a few entries per row
@@ -1545,6 +1558,7 @@ class SimulationT final : public Simulation {
   Slots spare_;                // then their buffers, for the next rebuild
   bool rebuilt_ = false;       // this step rebuilt the list
   std::vector<std::vector<uint32_t>> nb_tl_;  // per-thread build buffers
+  std::vector<std::vector<uint32_t>> row_cnt_;  // per thread, by row: its slots' entries, then its first
   std::vector<double> x0_, y0_, z0_;     // by row: positions at the build
   std::vector<std::vector<uint8_t>> row_touch_;  // per thread, by row: a pair or wall in range this step
   int touch_team_ = 1;                   // threads that filled row_touch_ this step
