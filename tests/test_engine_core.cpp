@@ -249,7 +249,6 @@ TEST(Determinism, ParticleMovedOutOfTheDomainBetweenStepsIsReported) {
 // A particle that leaves the domain: the message names it and the domain. One that flies out
 // at a speed the step resolves (0.05 radii a step) is the scene's bounds, not the time step
 // (step_related false); one thrown 5 radii in a step may be a blow-up (step_related true).
-// Either way the run stops before the step that would move anything.
 TEST(Domain, FlightOutIsNotBlamedOnTheStepButAThrowIs) {
   for (double radii_a_step : {0.05, 5.0}) {
     SceneSpec s;
