@@ -58,6 +58,9 @@ struct SceneSpec {
   // Threads per step: at most one per this many particles (a small store runs faster on one
   // thread than it synchronises on two); 0 = always every thread. Same bits either way.
   size_t min_particles_per_thread = 0;
+  // 3D: from this many particles the pair loop prefetches partners' positions and the gather
+  // the forces in range (measured in simulation_impl.hpp). Engine tuning, no config key; same bits.
+  size_t far_prefetch_particles = 75000;
   double overlap_tolerance = 1e-3;     // initial overlap allowed, fraction of the smaller radius
   // Blow-up guard: an overlap above this fraction of the smaller radius stops the run.
   double max_overlap_fraction = 0.1;

@@ -781,6 +781,13 @@ class SimulationT final : public Simulation {
   // other's, so a slower core costs its own share's lag, not the whole gap. Any split gives
   // the same bits (each slot writes only itself).
   static constexpr long kBlock = 16;
+  // In 3D, from spec_.far_prefetch_particles (75,000) on, the range test prefetches the
+  // partners' positions kRangeAhead slots ahead and the gather a row's forces in range
+  // kGatherAhead particles ahead (3D gas, 1 thread, per particle-step: 500,000 spheres forces
+  // 37.8 -> 34.7 ns, gather + integrate 29.7 -> 24.5; 100,000 and 200,000: -7% and -8% in
+  // all; 50,000: +10%, the extra instructions where the hardware prefetchers keep up).
+  static constexpr long kRangeAhead = 4 * kBlock;
+  static constexpr long kGatherAhead = 16;
   static constexpr long kChunkBlocks = 16;
   static constexpr uint64_t kRowCost = 10;  // a particle's gather and integration / a range test
   static constexpr long kMoveChunk = 256;   // particles per chunk of the gather and integration
@@ -899,10 +906,21 @@ class SimulationT final : public Simulation {
     uint8_t* __restrict Touch = mine.data();
     assert(S.old_blk.size() == size_t((m + kBlock - 1) / kBlock) && S.blk.size() == S.old_blk.size());
     uint32_t* __restrict Blk = S.blk.data();
+    // Prefetching pays only where the slots outgrow the caches; below, its instructions cost
+    // 2% (HARD and ADHE at 1 thread).
+    const bool ahead = size_t(m) * (2 * sizeof(History) + sizeof(SlotForce)) > kPrefetchBytes;
+    const bool far = Dim == 3 && st_.size() >= spec_.far_prefetch_particles;
+    const uint32_t nlast = uint32_t(st_.size() - 1);
     // Range stage of a block [kb, ke): its slots in range into sel, their d2 into D2.
     auto range_stage = [&](long kb, uint32_t* __restrict sel, double* __restrict D2) {
       const long ke = std::min(m, kb + kBlock);
       int cnt = 0;
+      if constexpr (Dim == 3)  // j = Cj[s]: last step's index until refreshed below, near enough
+        if (far)
+          for (long s = kb + kRangeAhead, se = std::min(m, ke + kRangeAhead); s < se; ++s) {
+            const uint32_t j = std::min(Cj[s], nlast);
+            __builtin_prefetch(X + j), __builtin_prefetch(Y + j), __builtin_prefetch(Z + j), __builtin_prefetch(Rad + j);
+          }
       if (refresh)
         for (long s = kb; s < ke; ++s) {
           uint32_t i = Cur[Ri[s]], j = Cur[Rj[s]];
@@ -959,9 +977,6 @@ class SimulationT final : public Simulation {
         }
       }
     };
-    // Prefetching pays only where the slots outgrow the caches; below, its instructions cost
-    // 2% (HARD and ADHE at 1 thread).
-    const bool ahead = size_t(m) * (2 * sizeof(History) + sizeof(SlotForce)) > kPrefetchBytes;
     uint32_t sels[2][kBlock];
     double D2s[2][kBlock];
     int cnts[2] = {0, 0};
@@ -1352,6 +1367,7 @@ class SimulationT final : public Simulation {
     // out of cache (the 500,000 gas: gather + integrate 34.4 -> 28.6-30.1 ns a particle-step).
     static constexpr SlotForce zero_fc{};
     const int tn = touch_team_;
+    const bool far = Dim == 3 && size_t(n) >= spec_.far_prefetch_particles;
     const uint8_t* __restrict touch0 = row_touch_[0].data();
     const uint8_t* __restrict touch1 = row_touch_[tn > 1 ? 1 : 0].data();
     const double* __restrict mass = st_.mass.data();
@@ -1398,6 +1414,16 @@ class SimulationT final : public Simulation {
       // are), so a row without a pair or wall in range skips them all (half the particles early
       // in the discharge, 98% late). j's side adds -f, negated by its sign bit (exact).
       const uint32_t row = row_of[p];
+      if constexpr (Dim == 3)
+        if (far) {  // a later row's entries, then its forces in range (touch0, touch1 only: a hint)
+          if (p + 2 * kGatherAhead < e) __builtin_prefetch(gl + gs[row_of[p + 2 * kGatherAhead]]);
+          if (p + kGatherAhead < e) {
+            const uint32_t q = row_of[p + kGatherAhead];
+            if (touch0[q] | touch1[q])
+              for (uint32_t k = gs[q]; k < gs[q + 1]; ++k)
+                if (live[gl[k] >> 1]) __builtin_prefetch(sfc + (gl[k] >> 1));
+          }
+        }
       bool any = touch0[row] | touch1[row];
       for (int u = 2; u < tn; ++u) any |= row_touch_[size_t(u)][row] != 0;
       if (any) {

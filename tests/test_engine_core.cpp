@@ -210,6 +210,31 @@ TEST(Determinism, ThreadCountChangingMidRunChangesNoBit) {
   EXPECT_EQ(fewer, 1500u);  // 900 / 400 = 2 threads, then 771 / 400 = 1
 }
 
+// The large-store prefetches (3D: partners' positions in the pair loop, forces in range in
+// the gather) forced on for 512 spheres, with removals between steps: hints only, so the bits
+// of the default path, at 1 and 2 threads (and, under the sanitizer presets, no read out of
+// bounds).
+TEST(Determinism, LargeStorePrefetchesChangeNoBit) {
+  auto digest = [](int threads, size_t far) {
+    omp_set_num_threads(threads);
+    SceneSpec s = moving_box(3);
+    s.far_prefetch_particles = far;
+    auto sim = make_simulation(s);
+    double contact_steps = 0;
+    auto count = [&](const Simulation& m) { return contact_steps += m.pair_contact_count(), true; };
+    sim->run(300, count);
+    std::vector<char> keep(sim->particles().size(), 1);
+    for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim->particles().id[k] % 5 != 0;
+    sim->remove_particles(keep);
+    sim->run(300, count);
+    EXPECT_GT(contact_steps, 0.01 * 600 * 512);
+    omp_set_num_threads(2);
+    return state_digest(*sim);
+  };
+  const std::string ref = digest(1, SceneSpec{}.far_prefetch_particles);
+  for (int threads : {1, 2}) EXPECT_EQ(digest(threads, 0), ref) << threads << " thread(s)";
+}
+
 // A sparse 3D gas (spheres 3 diameters apart: far more cells than particles) sorts with one
 // counting block instead of one per thread; the bits are those of one thread either way.
 TEST(Determinism, SparseGasSortGivesTheSameBitsFor1And2Threads) {
