@@ -784,8 +784,8 @@ class SimulationT final : public Simulation {
   // In 3D, from spec_.far_prefetch_particles (75,000) on, the range test prefetches the
   // partners' positions kRangeAhead slots ahead and the gather a row's forces in range
   // kGatherAhead particles ahead (3D gas, 1 thread, per particle-step: 500,000 spheres forces
-  // 37.8 -> 34.7 ns, gather + integrate 29.7 -> 24.5; 100,000 and 200,000: -7% and -8% in
-  // all; 50,000: +10%, the extra instructions where the hardware prefetchers keep up).
+  // 37.9 -> 34.7 ns, gather + integrate 29.5 -> 23.8; 100,000 and 200,000: -9% and -8% in
+  // all; 50,000: +12%, the extra instructions where the hardware prefetchers keep up).
   static constexpr long kRangeAhead = 4 * kBlock;
   static constexpr long kGatherAhead = 16;
   static constexpr long kChunkBlocks = 16;
