@@ -906,9 +906,6 @@ class SimulationT final : public Simulation {
     uint8_t* __restrict Touch = mine.data();
     assert(S.old_blk.size() == size_t((m + kBlock - 1) / kBlock) && S.blk.size() == S.old_blk.size());
     uint32_t* __restrict Blk = S.blk.data();
-    // Prefetching pays only where the slots outgrow the caches; below, its instructions cost
-    // 2% (HARD and ADHE at 1 thread).
-    const bool ahead = size_t(m) * (2 * sizeof(History) + sizeof(SlotForce)) > kPrefetchBytes;
     const bool far = Dim == 3 && st_.size() >= spec_.far_prefetch_particles;
     const uint32_t nlast = uint32_t(st_.size() - 1);
     // Range stage of a block [kb, ke): its slots in range into sel, their d2 into D2.
@@ -977,6 +974,9 @@ class SimulationT final : public Simulation {
         }
       }
     };
+    // Prefetching pays only where the slots outgrow the caches; below, its instructions cost
+    // 2% (HARD and ADHE at 1 thread).
+    const bool ahead = size_t(m) * (2 * sizeof(History) + sizeof(SlotForce)) > kPrefetchBytes;
     uint32_t sels[2][kBlock];
     double D2s[2][kBlock];
     int cnts[2] = {0, 0};
