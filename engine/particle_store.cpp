@@ -38,6 +38,13 @@ void ParticleStore::plan_permutation(const std::vector<uint32_t>& perm, int nt) 
   if (scratch_.size() < size_t(nt)) scratch_.resize(size_t(nt));
 }
 
+void ParticleStore::plan_runs(const std::vector<std::pair<size_t, size_t>>& runs, int nt) {
+  runs_ = runs;
+  moved_ = 0;
+  for (const auto& [b, e] : runs_) moved_ += e - b;
+  if (scratch_.size() < size_t(nt)) scratch_.resize(size_t(nt));
+}
+
 void ParticleStore::permute_fields(const std::vector<uint32_t>& perm, int t, int nt) {
   const size_t n = perm.size();
   const bool partial = 2 * moved_ < n;

@@ -50,6 +50,9 @@ struct ParticleStore {
   // its share of the fields (no barrier inside).
   void plan_permutation(const std::vector<uint32_t>& perm, int nt);
   void permute_fields(const std::vector<uint32_t>& perm, int t, int nt);
+  // Instead of plan_permutation: the runs [begin, end) that move are known (each a permutation
+  // of itself, together fewer than half the store).
+  void plan_runs(const std::vector<std::pair<size_t, size_t>>& runs, int nt);
   // Keeps the particles with keep[k] != 0, in order.
   void compact(const std::vector<char>& keep);
 

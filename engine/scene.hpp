@@ -61,6 +61,10 @@ struct SceneSpec {
   // 3D: from this many particles the pair loop prefetches partners' positions and the gather
   // the forces in range (measured in simulation_impl.hpp). Engine tuning, no config key; same bits.
   size_t far_prefetch_particles = 75000;
+  // The sort moves only the particles that changed cell (and those between their old and new
+  // places) while they are at most this many; above, or 0, the counting sort. Engine tuning,
+  // no config key; same bits.
+  size_t resort_few_max = 64;
   double overlap_tolerance = 1e-3;     // initial overlap allowed, fraction of the smaller radius
   // Blow-up guard: an overlap above this fraction of the smaller radius stops the run.
   double max_overlap_fraction = 0.1;

@@ -30,6 +30,8 @@ struct PhaseTimes {
   double neighbour_build = 0;     // of detect: the neighbour-list (re)builds with their history
   uint64_t neighbour_builds = 0;  // neighbour-list (re)builds (counted in detect)
   uint64_t fewer_thread_steps = 0;  // steps run on fewer threads (min_particles_per_thread)
+  uint64_t counting_sorts = 0;      // steps whose cell sort counted and placed every particle
+  uint64_t few_mover_sorts = 0;     // steps whose cell sort moved only the few that changed cell
 };
 
 class Simulation {

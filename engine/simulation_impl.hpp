@@ -1,6 +1,8 @@
 #pragma once
 // The templated step loop SimulationT<Dim, Law> (architecture.md "Data flow of one step"):
-//   1. sort the store by cell (stable counting sort, one permutation for every field)
+//   1. sort the store by cell (stable counting sort, one permutation for every field; when
+//      few particles changed cell, only they and those between their old and new places move,
+//      to the same order)
 //   2. pair slots: the neighbour list (pairs within reach + skin over the half stencil of
 //      cells), each pair once, holding the pair's history; rebuilt when a particle has moved
 //      0.45 skin, the history carried to the new slots by id key; with them, each particle's
@@ -431,6 +433,11 @@ class SimulationT final : public Simulation {
       throw RunError(m.str(), !flew);
     }
     if (!changed) return;
+    if (compare && resort_few(n)) {
+      ++times_.few_mover_sorts;
+      return;
+    }
+    ++times_.counting_sorts;
     cell_.swap(cell_new_);
     cell_new_.resize(n);
     // Stable counting sort (perm[new] = old) in one Team body: each thread counts its
@@ -494,6 +501,109 @@ class SimulationT final : public Simulation {
       cell_.swap(cell_new_);
     }
     cells_valid_ = true;
+  }
+
+  // The counting sort's order (new cell, then old index) when few particles changed cell,
+  // without counting or placing the others. The store is sorted by cell_ (old cells, starts
+  // cell_start_) and only the movers' cells changed, so the others keep their order. A mover
+  // m from old index a_m into cell c goes before cell c's others if it came from below them
+  // (a_m < cell_start_[c]), else after them: among the store's old indices at
+  // B_m = cell_start_[c] or cell_start_[c + 1]. Its new index is B_m - #{a < B_m} + its rank
+  // among the movers by (c, a); another particle b moves to b + #{B <= b} - #{a < b}.
+  // Only the runs between the movers' old and new places move, each onto itself. Returns
+  // false, having changed nothing, for more than spec_.resort_few_max movers or runs over a
+  // quarter of the store (Determinism.FewMoverSortGivesTheCountingSortsBits).
+  bool resort_few(long n) {
+    const size_t kmax = spec_.resort_few_max;
+    if (kmax == 0) return false;
+    const uint32_t* __restrict oc = cell_.data();
+    const uint32_t* __restrict nw = cell_new_.data();
+    uint32_t* __restrict cs = cell_start_.data();
+    std::vector<long>& A = few_a_;  // movers' old indices, ascending
+    A.clear();
+    for (long b = 0; b < n; b += 16) {
+      const long e = std::min(n, b + 16);
+      uint32_t diff = 0;
+      for (long p = b; p < e; ++p) diff |= oc[p] ^ nw[p];
+      if (diff == 0) continue;
+      for (long p = b; p < e; ++p)
+        if (oc[p] != nw[p]) {
+          if (A.size() == kmax) return false;
+          A.push_back(p);
+        }
+    }
+    const size_t k = A.size();
+    few_B_.resize(k), few_pos_.resize(k), few_order_.resize(k);
+    for (size_t m = 0; m < k; ++m) {
+      const uint32_t c = nw[A[m]];
+      few_B_[m] = A[m] < long(cs[c]) ? long(cs[c]) : long(cs[c + 1]);
+      few_order_[m] = m;
+    }
+    std::sort(few_order_.begin(), few_order_.end(), [&](size_t u, size_t v) {
+      return nw[A[u]] != nw[A[v]] ? nw[A[u]] < nw[A[v]] : A[u] < A[v];
+    });
+    runs_few_.clear();
+    for (size_t r = 0; r < k; ++r) {
+      const size_t m = few_order_[r];
+      const long B = few_B_[m], below = std::lower_bound(A.begin(), A.end(), B) - A.begin();
+      few_pos_[m] = B - below + long(r);
+      const long lo = std::min({A[m], B, few_pos_[m]}), hi = std::max({A[m], B - 1, few_pos_[m]});
+      runs_few_.emplace_back(size_t(lo), size_t(hi) + 1);
+    }
+    std::sort(runs_few_.begin(), runs_few_.end());
+    size_t w = 0, moved = 0;  // merged: overlapping or adjacent runs are one
+    for (size_t r = 0; r < runs_few_.size(); ++r) {
+      if (w > 0 && runs_few_[r].first <= runs_few_[w - 1].second)
+        runs_few_[w - 1].second = std::max(runs_few_[w - 1].second, runs_few_[r].second);
+      else
+        runs_few_[w++] = runs_few_[r];
+    }
+    runs_few_.resize(w);
+    for (const auto& [b, e] : runs_few_) moved += e - b;
+    if (4 * moved > size_t(n)) return false;
+    // perm_[new] = old inside the runs.
+    std::vector<long>& Bs = few_Bs_;
+    Bs.assign(few_B_.begin(), few_B_.end());
+    std::sort(Bs.begin(), Bs.end());
+    perm_.resize(size_t(n));
+    for (const auto& [b0, e0] : runs_few_) {
+      size_t jb = size_t(std::upper_bound(Bs.begin(), Bs.end(), long(b0)) - Bs.begin());
+      size_t ja = size_t(std::lower_bound(A.begin(), A.end(), long(b0)) - A.begin());
+      for (long b = long(b0); b < long(e0); ++b) {
+        while (jb < k && Bs[jb] <= b) ++jb;
+        while (ja < k && A[ja] < b) ++ja;
+        if (ja < k && A[ja] == b) continue;  // a mover: placed below
+        const long to = b + long(jb) - long(ja);
+        if (to < long(b0) || to >= long(e0))  // each run maps onto itself (see above)
+          throw std::logic_error("resort_few: particle " + std::to_string(b) + " leaves its run");
+        perm_[size_t(to)] = uint32_t(b);
+      }
+    }
+    for (size_t m = 0; m < k; ++m) perm_[size_t(few_pos_[m])] = uint32_t(A[m]);
+    // The cell starts: a mover from cell o to c leaves the counts below (o, c] (or (c, o]).
+    for (size_t m = 0; m < k; ++m) {
+      const uint32_t o = oc[A[m]], c = nw[A[m]];
+      if (c > o)
+        for (uint32_t q = o + 1; q <= c; ++q) --cs[q];
+      else
+        for (uint32_t q = c + 1; q <= o; ++q) ++cs[q];
+    }
+    const bool rows = nb_valid_;
+    if (rows) row_tmp_.resize(size_t(n));
+    for (const auto& [b0, e0] : runs_few_)
+      for (size_t p = b0; p < e0; ++p) {
+        cell_[p] = nw[perm_[p]];
+        if (rows) row_tmp_[p] = row_of_[perm_[p]];
+      }
+    if (rows) {
+      for (const auto& [b0, e0] : runs_few_)
+        for (size_t p = b0; p < e0; ++p) row_of_[p] = row_tmp_[p], cur_[row_of_[p]] = uint32_t(p);
+      cur_valid_ = true, slot_cur_valid_ = false;
+    }
+    st_.plan_runs(runs_few_, 1);
+    st_.permute_fields(perm_, 0, 1);
+    cells_valid_ = true;
+    return true;
   }
 
   // ---- 2. detection ---------------------------------------------------------------------------
@@ -1622,6 +1732,11 @@ class SimulationT final : public Simulation {
     double d2max = 0;
   } scan_;
   std::vector<uint32_t> cell_, cell_new_, cell_start_, perm_;
+  // resort_few's movers (old index, place among the old indices, new index), their order by
+  // (new cell, old index), and the runs it permutes.
+  std::vector<long> few_a_, few_B_, few_Bs_, few_pos_;
+  std::vector<size_t> few_order_;
+  std::vector<std::pair<size_t, size_t>> runs_few_;
   std::vector<uint32_t> cell_hist_;      // sort: per thread block, per cell (counts, then slots)
   std::vector<char> unsorted_;           // sort: per thread block, out of cell order
   std::vector<uint32_t> cell_walls_start_, cell_walls_;  // per cell: walls within reach

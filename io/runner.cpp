@@ -122,7 +122,9 @@ std::string phase_times_json(const PhaseTimes& p, int indent) {
       .num("gather_and_integrate_s", p.gather_integrate).num("recorders_s", p.hooks)
       .num("neighbour_list_build_s", p.neighbour_build)
       .integer("neighbour_list_builds", int64_t(p.neighbour_builds))
-      .integer("fewer_thread_steps", int64_t(p.fewer_thread_steps));
+      .integer("fewer_thread_steps", int64_t(p.fewer_thread_steps))
+      .integer("counting_sorts", int64_t(p.counting_sorts))
+      .integer("few_mover_sorts", int64_t(p.few_mover_sorts));
   return ph.dump(indent);
 }
 

@@ -235,6 +235,41 @@ TEST(Determinism, LargeStorePrefetchesChangeNoBit) {
   for (int threads : {1, 2}) EXPECT_EQ(digest(threads, 0), ref) << threads << " thread(s)";
 }
 
+// The sort that moves only the few particles that changed cell (and those between their old
+// and new places) gives the counting sort's order: the same bits with it off (0), on
+// (the default), and limited to one mover (mostly falling back), at 1 and 2 threads, with
+// removals between; and in a dense 3D box (900 / 512 spheres, 5 m/s) it is the one that runs
+// on most steps whose cells change.
+TEST(Determinism, FewMoverSortGivesTheCountingSortsBits) {
+  for (int dim : {2, 3}) {
+    auto digest = [dim](int threads, size_t few, PhaseTimes& pt) {
+      omp_set_num_threads(threads);
+      SceneSpec s = moving_box(dim);
+      s.resort_few_max = few;
+      auto sim = make_simulation(s);
+      sim->run(300, {});
+      std::vector<char> keep(sim->particles().size(), 1);
+      for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim->particles().id[k] % 7 != 0;
+      sim->remove_particles(keep);
+      sim->run(300, {});
+      pt = sim->phase_times();
+      omp_set_num_threads(2);
+      return state_digest(*sim);
+    };
+    PhaseTimes full, few, one;
+    const std::string ref = digest(1, 0, full);
+    EXPECT_EQ(full.few_mover_sorts, 0u) << dim << "D";
+    EXPECT_GT(full.counting_sorts, 20u) << dim << "D";
+    for (int threads : {1, 2}) {
+      EXPECT_EQ(digest(threads, SceneSpec{}.resort_few_max, few), ref) << dim << "D, " << threads << " thread(s)";
+      EXPECT_GT(few.few_mover_sorts, few.counting_sorts) << dim << "D";
+      EXPECT_EQ(few.few_mover_sorts + few.counting_sorts, full.counting_sorts) << dim << "D";
+      EXPECT_EQ(digest(threads, 1, one), ref) << dim << "D, one mover, " << threads << " thread(s)";
+      EXPECT_GT(one.few_mover_sorts, 0u) << dim << "D";
+    }
+  }
+}
+
 // A sparse 3D gas (spheres 3 diameters apart: far more cells than particles) sorts with one
 // counting block instead of one per thread; the bits are those of one thread either way.
 TEST(Determinism, SparseGasSortGivesTheSameBitsFor1And2Threads) {
