@@ -238,8 +238,10 @@ TEST(Determinism, LargeStorePrefetchesChangeNoBit) {
 // The sort that moves only the few particles that changed cell (and those between their old
 // and new places) gives the counting sort's order: the same bits with it off (0), on
 // (the default), and limited to one mover (mostly falling back), at 1 and 2 threads, with
-// removals between; and in a dense 3D box (900 / 512 spheres, 5 m/s) it is the one that runs
-// on most steps whose cells change.
+// removals between, and the same store order (ids by store index); and in the moving boxes
+// (900 spheres in 2D, 512 in 3D, 5 m/s) it is the one that runs on most steps whose cells
+// change. 1,500 steps on each side of the removal include steps where two movers enter one
+// cell (the movers' tie order reversed fails here; at 300 steps it did not).
 TEST(Determinism, FewMoverSortGivesTheCountingSortsBits) {
   for (int dim : {2, 3}) {
     auto digest = [dim](int threads, size_t few, PhaseTimes& pt) {
@@ -247,14 +249,16 @@ TEST(Determinism, FewMoverSortGivesTheCountingSortsBits) {
       SceneSpec s = moving_box(dim);
       s.resort_few_max = few;
       auto sim = make_simulation(s);
-      sim->run(300, {});
+      sim->run(1500, {});
       std::vector<char> keep(sim->particles().size(), 1);
       for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim->particles().id[k] % 7 != 0;
       sim->remove_particles(keep);
-      sim->run(300, {});
+      sim->run(1500, {});
       pt = sim->phase_times();
       omp_set_num_threads(2);
-      return state_digest(*sim);
+      std::string order;
+      for (uint32_t id : sim->particles().id) order += std::to_string(id) + ",";
+      return state_digest(*sim) + " " + order;
     };
     PhaseTimes full, few, one;
     const std::string ref = digest(1, 0, full);
