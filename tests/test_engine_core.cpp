@@ -185,6 +185,15 @@ TEST(Determinism, ThreeThreadsGiveTheBitsOfOne) {
   EXPECT_EQ(moving_box_digest(3, 0.2, 3, 600), moving_box_digest(3, 0.2, 1, 600));
 }
 
+// Runs half steps, removes the particles whose id is a multiple of every, runs half more.
+void run_removing_every(Simulation& sim, uint64_t half, uint32_t every) {
+  sim.run(half, {});
+  std::vector<char> keep(sim.particles().size(), 1);
+  for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim.particles().id[k] % every != 0;
+  sim.remove_particles(keep);
+  sim.run(half, {});
+}
+
 // run.min_particles_per_thread: the step's thread count drops from 2 to 1 when removal takes
 // the 900 spheres below 2 x 400 half way; the bits stay those of one thread throughout.
 TEST(Determinism, ThreadCountChangingMidRunChangesNoBit) {
@@ -193,11 +202,7 @@ TEST(Determinism, ThreadCountChangingMidRunChangesNoBit) {
     SceneSpec s = moving_box(2);
     s.min_particles_per_thread = per;
     auto sim = make_simulation(s);
-    sim->run(1500, {});
-    std::vector<char> keep(sim->particles().size(), 1);
-    for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim->particles().id[k] % 7 != 0;
-    sim->remove_particles(keep);
-    sim->run(1500, {});
+    run_removing_every(*sim, 1500, 7);
     if (fewer) *fewer = sim->phase_times().fewer_thread_steps;
     const int after = omp_get_max_threads();
     omp_set_num_threads(2);
@@ -249,11 +254,7 @@ TEST(Determinism, FewMoverSortGivesTheCountingSortsBits) {
       SceneSpec s = moving_box(dim);
       s.resort_few_max = few;
       auto sim = make_simulation(s);
-      sim->run(1500, {});
-      std::vector<char> keep(sim->particles().size(), 1);
-      for (size_t k = 0; k < keep.size(); ++k) keep[k] = sim->particles().id[k] % 7 != 0;
-      sim->remove_particles(keep);
-      sim->run(1500, {});
+      run_removing_every(*sim, 1500, 7);
       pt = sim->phase_times();
       omp_set_num_threads(2);
       std::string order;
