@@ -1,11 +1,17 @@
 #!/usr/bin/env bash
-# Cost per particle-step and peak memory against particle count (issue 6): a 3D cube of equal
-# HARD spheres (0.6 mm) on grid sites 1.02 diameters apart, random velocities of 0.5 m/s, no
-# gravity, Hertz + Mindlin-Deresiewicz, 0.2 dt_R; the same density at every N. Printed, not
-# asserted. Usage: scripts/size_scaling.sh [THREADS] [STEPS] [N ...]  (default 1 400 5000 50000 500000)
-# Each N runs for S and for 2 S steps from the same start, the same physical times at every N
-# (the gas's contacts change with time: 195, 266, 309, 225 among 5,000 spheres at steps 200,
-# 400, 800, 1,600); "steady" is the extra S steps, (wall(2 S) - wall(S)) / (S N), in which the set-up
+# Cost per particle-step and peak memory against particle count (issue 6). Printed, not asserted.
+# Usage: [SCENE=gas|bed] scripts/size_scaling.sh [THREADS] [STEPS] [N ...]
+#   (default gas 1 400 5000 50000 500000; bed 1 400 5000 45000 500000)
+# SCENE=gas (default): a 3D cube of equal HARD spheres (0.6 mm) on grid sites 1.02 diameters
+#   apart, random velocities of 0.5 m/s, no gravity, Hertz + Mindlin-Deresiewicz, 0.2 dt_R; the
+#   same density at every N. Its contacts are collisions, and change with time (195, 266, 309, 225
+#   among 5,000 spheres at steps 200, 400, 800, 1,600).
+# SCENE=bed: the settled 3D bed of configs/bed3d_settle.toml (5,000 spheres, 1.9 pair contacts
+#   each, packing configs/packings/bed3d_5000.h5) repeated K x K times, each copy in its own box
+#   (scripts/tile_packing.py), N = 5000 K^2; every copy evolves as the original does, so the
+#   contacts per particle are the same at every N. Needs python3-h5py (scripts/setup.sh).
+# Each N runs for S and for 2 S steps from the same start, the same physical times at every N;
+# "steady" is the extra S steps, (wall(2 S) - wall(S)) / (S N), in which the set-up
 # (filling, the first list build, the first touch of the buffers) cancels; the median of
 # REPEAT = max(1, 50,000 / N) pairs. "whole" is wall(2 S) / (2 S N), set-up included. The peak
 # RSS is the longer run's.
@@ -15,18 +21,32 @@ THREADS=${1:-1}
 STEPS=${2:-400}
 shift $(( $# > 2 ? 2 : $# )) || true
 SIZES=("$@")
-[ ${#SIZES[@]} -gt 0 ] || SIZES=(5000 50000 500000)
+SCENE=${SCENE:-gas}
+case $SCENE in
+  gas) [ ${#SIZES[@]} -gt 0 ] || SIZES=(5000 50000 500000) ;;
+  bed) [ ${#SIZES[@]} -gt 0 ] || SIZES=(5000 45000 500000) ;;
+  *) echo "size_scaling: SCENE must be gas or bed, not '$SCENE'" >&2; exit 2 ;;
+esac
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 printf '%-9s %8s %8s %14s %14s %12s %12s\n' particles threads steps 'whole ns/p-s' 'steady ns/p-s' peak_RSS_MB KB/particle
 for n in "${SIZES[@]}"; do
+  if [ "$SCENE" = bed ]; then
+    K=$(/usr/bin/python3 -c "import math;k=math.isqrt($n//5000);print(k if 5000*k*k==$n else 0)")
+    [ "$K" -gt 0 ] || { echo "size_scaling: with SCENE=bed, N must be 5000 K^2 (5000, 20000, 45000, ...), not $n" >&2; exit 2; }
+    /usr/bin/python3 scripts/tile_packing.py configs/bed3d_settle.toml configs/packings/bed3d_5000.h5 "$K" "$tmp/bed$n" > /dev/null
+  fi
   side=$(/usr/bin/python3 -c "import math;print(math.ceil($n ** (1/3)) * 0.612e-3)")
   s1=$STEPS
   reps=$(( n < 50000 ? 50000 / n : 1 ))
   rm -f "$tmp/wall$n"
   for rep in $(seq "$reps"); do
   for steps in $s1 $(( 2 * s1 )); do
-    cat > "$tmp/c$n.toml" <<TOML
+    if [ "$SCENE" = bed ]; then
+      cfg=$tmp/bed$n/config.toml
+    else
+      cfg=$tmp/c$n.toml
+      cat > "$tmp/c$n.toml" <<TOML
 [run]
 dimension = 3
 steps = $steps
@@ -55,8 +75,9 @@ region_hi = [$side, $side, $side]
 velocity_jitter = 0.5
 classes = [ { diameter = 0.6e-3, count = $n } ]
 TOML
+    fi
     rm -rf "$tmp/r$n"
-    /usr/bin/time -f "%M" -o "$tmp/rss$n" build/granaria run "$tmp/c$n.toml" --threads "$THREADS" \
+    /usr/bin/time -f "%M" -o "$tmp/rss$n" build/granaria run "$cfg" --steps "$steps" --threads "$THREADS" \
         --out "$tmp/r$n" > "$tmp/log$n" 2>&1 || { echo "N = $n failed:"; tail -3 "$tmp/log$n"; exit 1; }
     /usr/bin/python3 -c "import json;print(json.load(open('$tmp/r$n/summary.json'))['wall_s'])" >> "$tmp/wall$n"
   done

@@ -143,3 +143,41 @@ TEST(Cli, BoundThreadsRunOnDifferentCpus) {
   if (cpus.empty()) GTEST_SKIP() << "no OMP_DISPLAY_AFFINITY output";
   EXPECT_EQ(cpus.size(), 2u) << out;
 }
+
+namespace {
+double json_number(const std::string& json, const std::string& key) {
+  std::smatch m;
+  std::regex re("\"" + key + "\": (-?[0-9.eE+-]+)");
+  return std::regex_search(json, m, re) ? std::stod(m[1].str()) : -1.0;
+}
+}  // namespace
+
+// scripts/size_scaling.sh (SCENE=bed) times K x K copies of the settled 3D bed, each in a box of
+// its own (scripts/tile_packing.py), as a packing of the same density at every N. That holds
+// only if every copy evolves as the original does: K = 2 must have exactly 4x its contacts and
+// (to rounding: the copies' coordinates differ by K L) 4x its kinetic energy. Without the
+// plates between copies (and their wall contacts) the seams move the bed: after these 100 steps
+// 4.4% fewer pair contacts than 4x and 4.7% more kinetic energy.
+TEST(SizeScaling, TiledBedCopiesEvolveAsTheOriginal) {
+  const fs::path d = tmpdir("tile");
+  const std::string src = GRANARIA_SOURCE_DIR;
+  std::string s[3];
+  for (int K : {1, 2}) {
+    const std::string k = std::to_string(K), dir = (d / ("bed" + k)).string();
+    ASSERT_EQ(sh("/usr/bin/python3 " + src + "/scripts/tile_packing.py " + src + "/configs/bed3d_settle.toml " + src +
+                 "/configs/packings/bed3d_5000.h5 " + k + " " + dir),
+              0);
+    ASSERT_EQ(sh(bin + " run " + dir + "/config.toml --steps 100 --threads 2 --out " + dir + "/r"), 0);
+    s[K] = read(fs::path(dir) / "r" / "summary.json");
+  }
+  EXPECT_EQ(json_number(s[1], "particle_count"), 5000);
+  EXPECT_EQ(json_number(s[2], "particle_count"), 4 * 5000);
+  for (const char* key : {"packing_pair_contacts", "packing_wall_contacts", "pair_contacts", "wall_contacts"}) {
+    EXPECT_GT(json_number(s[1], key), 0) << key;
+    EXPECT_EQ(json_number(s[2], key), 4 * json_number(s[1], key)) << key;
+  }
+  const double ke1 = json_number(s[1], "kinetic_energy_J"), ke2 = json_number(s[2], "kinetic_energy_J");
+  EXPECT_GT(ke1, 0);
+  EXPECT_NEAR(ke2 / (4 * ke1), 1.0, 1e-6);
+  fs::remove_all(d);
+}
