@@ -36,7 +36,7 @@ for n in "${SIZES[@]}"; do
     [ "$K" -gt 0 ] || { echo "size_scaling: with SCENE=bed, N must be 5000 K^2 (5000, 20000, 45000, ...), not $n" >&2; exit 2; }
     /usr/bin/python3 scripts/tile_packing.py configs/bed3d_settle.toml configs/packings/bed3d_5000.h5 "$K" "$tmp/bed$n" > /dev/null
   fi
-  side=$(/usr/bin/python3 -c "import math;print(math.ceil($n ** (1/3)) * 0.612e-3)")
+  [ "$SCENE" = bed ] || side=$(/usr/bin/python3 -c "import math;print(math.ceil($n ** (1/3)) * 0.612e-3)")
   s1=$STEPS
   reps=$(( n < 50000 ? 50000 / n : 1 ))
   rm -f "$tmp/wall$n"
