@@ -71,11 +71,12 @@ def tile(pk_in, pk_out, L, K):
             C = f["contacts"][kind]
             gk = gc.create_group(kind)
             copy_attrs(C, gk)
-            w0 = C["b"][:]
+            src = {name: C[name][:] for name in C}  # read once, copied per tile
+            w0 = src["b"]
             cols = {name: [] for name in C}
             for t, (a, b) in enumerate(tiles):
                 for name in C:
-                    v = C[name][:].copy()
+                    v = src[name].copy()
                     if name == "a" or (name == "b" and kind == "pairs"):
                         v += t * n
                     elif name == "b":  # wall index: 0 floor, 1-4 outer planes, 5.. x plates, then z plates
