@@ -64,9 +64,11 @@ struct ThorntonAdhesiveTangential {
                       History& h) {
     return compute(p, g, nr, prepare(p, g, nr, h), h);
   }
-  // aeff: prepare()'s value for this contact and step.
-  static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr, double aeff,
-                      History& h) {
+  // aeff: prepare()'s value for this contact and step. Inlined by force: GCC 12 kept it a call
+  // per contact, with its arguments through memory (22% of ADHE's samples as a function of its
+  // own at the start of the discharge, where most contacts are bonded and not peeled).
+  [[gnu::always_inline]] static Vec3 compute(const Params& p, const ContactGeom& g, const NormalResult& nr,
+                                             double aeff, History& h) {
     const Vec3 dd = g.vt * g.dt;
     const double Neff = nr.N + 2.0 * nr.Nc;
     if (h.peeled == 0) {

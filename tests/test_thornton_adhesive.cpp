@@ -23,7 +23,7 @@ struct Rig {
     m.density = 2650, m.youngs_modulus = 7e10, m.poisson_ratio = 0.25, m.surface_energy = 0.01;
     mp = mix(m, m, mu, 0.01);
     p = Law::Params::from(mp);
-    g.overlap = alpha, g.Rstar = 0.25e-3, g.n = Vec3(1, 0, 0), g.dt = 1;
+    g.overlap = alpha, g.Rstar = 0.25e-3, g.n = Vec3(1, 0, 0), g.vt = Vec3::Zero(), g.dt = 1;
     Nc = 3 * M_PI * 0.01 * g.Rstar;
   }
 };
