@@ -26,7 +26,10 @@ struct ContactState {
 
 // Wall-clock seconds spent per phase of the step (summed over steps).
 struct PhaseTimes {
-  double sort = 0, detect = 0, forces = 0, gather_integrate = 0, hooks = 0;
+  double sort = 0, detect = 0, forces = 0, hooks = 0;
+  double gather = 0;     // each particle's contact forces and torques summed (pass 1)
+  double integrate = 0;  // the central-difference update and the next sort's scan (pass 2)
+  double energy_check = 0;  // the energy guard (stability.max_energy_gain_fraction)
   double neighbour_build = 0;     // of detect: the neighbour-list (re)builds with their history
   uint64_t neighbour_builds = 0;  // neighbour-list (re)builds (counted in detect)
   uint64_t fewer_thread_steps = 0;  // steps run on fewer threads (min_particles_per_thread)

@@ -1421,6 +1421,7 @@ class SimulationT final : public Simulation {
       chunk(c, b, e), bf = std::min(bf, gather_block(b, e));
     team_[size_t(t)].bad_force = bf;
     bar_.wait(nt);
+    if (t == 0) gather_end_ = Clock::now();  // every thread's gather is in
     long bad_force = n;  // the same for every thread
     for (int u = 0; u < nt; ++u) bad_force = std::min(bad_force, team_[size_t(u)].bad_force);
     // Pass 2: integrate and scan.
@@ -1623,8 +1624,11 @@ class SimulationT final : public Simulation {
     time_ = static_cast<double>(step_) * dt_;
     // Every interval steps, and right away when there is no baseline (start, after a reset).
     if (spec_.max_energy_gain_fraction > 0 && spec_.energy_check_interval > 0 &&
-        (step_ % spec_.energy_check_interval == 0 || energy_window_.empty()))
+        (step_ % spec_.energy_check_interval == 0 || energy_window_.empty())) {
+      const auto t0 = Clock::now();
       check_energy();
+      times_.energy_check += secs(t0);
+    }
   }
 
   void forces_and_motion(Clock::time_point t0) {
@@ -1663,8 +1667,9 @@ class SimulationT final : public Simulation {
     if (over_p > 0) overlap_error(false);
     if (over_w > 0) overlap_error(true);
     times_.forces += std::chrono::duration<double>(t1 - t0).count();
+    times_.gather += std::chrono::duration<double>(gather_end_ - t1).count();
     finish_motion(team, M);
-    times_.gather_integrate += secs(t1);
+    times_.integrate += secs(gather_end_);
   }
 
   SceneSpec spec_;
@@ -1744,6 +1749,7 @@ class SimulationT final : public Simulation {
   bool cells_valid_ = false;
   size_t active_pairs_ = 0, active_walls_ = 0;
   PhaseTimes times_;
+  Clock::time_point gather_end_;  // set by thread 0 between the two passes of move_particles
   struct EnergySample {
     uint64_t step;
     double mechanical, active;  // E, and kinetic + sum of |contact energy|

@@ -96,9 +96,9 @@ int run_bench(const BenchOptions& opt) {
   }
   const fs::path tmp = fs::temp_directory_path() / ("granaria_bench_" + std::to_string(::getpid()));
   std::string json_rows;
-  std::printf("%-17s %7s %7s %9s %14s %9s %8s %8s %10s | %6s %6s %6s %6s %6s %7s\n", "scene", "threads",
+  std::printf("%-17s %7s %7s %9s %14s %9s %8s %8s %10s | %6s %6s %6s %6s %6s %6s %6s %7s\n", "scene", "threads",
               "steps", "particles", "p-steps/s", "ns/p-step", "speedup", "effic.", "ns/contact",
-              "sort%", "detect", "forces", "integ%", "hooks%", "nblist");
+              "sort%", "detect", "build%", "forces", "gather", "integ%", "hooks%", "nblist");
   for (const auto& name : opt.scenes) {
     const SceneDef& def = scenes().at(name);
     std::vector<std::string> ov = def.overrides;
@@ -123,15 +123,15 @@ int run_bench(const BenchOptions& opt) {
       const double speedup = med / (base * opt.threads.front());
       const double eff = speedup / (double(t) / opt.threads.front());
       const PhaseTimes& p = s.phases;
-      const double tot = p.sort + p.detect + p.forces + p.gather_integrate + p.hooks;
+      const double tot = p.sort + p.detect + p.forces + p.gather + p.integrate + p.hooks + p.energy_check;
       auto pct = [&](double x) { return tot > 0 ? 100.0 * x / tot : 0.0; };
       // Forces phase (pair slots' range tests + laws, wall contacts) per active contact and step,
       // thread-seconds.
       const double ns_contact = s.contact_steps > 0 ? 1e9 * p.forces * t / s.contact_steps : 0.0;
-      std::printf("%-17s %7d %7llu %9zu %14.4g %9.1f %8.2f %8.2f %10.1f | %6.1f %6.1f %6.1f %6.1f %6.1f %7llu\n",
+      std::printf("%-17s %7d %7llu %9zu %14.4g %9.1f %8.2f %8.2f %10.1f | %6.1f %6.1f %6.1f %6.1f %6.1f %6.1f %6.1f %7llu\n",
                   name.c_str(), t, (unsigned long long)opt.steps, s.particles, med, 1e9 / med,
-                  speedup, eff, ns_contact, pct(p.sort), pct(p.detect), pct(p.forces),
-                  pct(p.gather_integrate), pct(p.hooks), (unsigned long long)p.neighbour_builds);
+                  speedup, eff, ns_contact, pct(p.sort), pct(p.detect), pct(p.neighbour_build), pct(p.forces),
+                  pct(p.gather), pct(p.integrate), pct(p.hooks), (unsigned long long)p.neighbour_builds);
       JsonObject row;
       row.str("scene", name).integer("threads", t).integer("steps", int64_t(opt.steps))
           .integer("particles", int64_t(s.particles)).num("particle_steps_per_s", med)
@@ -150,8 +150,12 @@ int run_bench(const BenchOptions& opt) {
       return 1;
     }
   }
-  std::printf("phases: sort = cell sort + permutation; detect = neighbour-list builds (pair and wall "
-              "slots); forces = pair and wall range tests + contact laws (history in place); integ = gather + integration; "
+  std::printf("phases (%% of the step): sort = cell sort + permutation; detect = neighbour-list builds (pair and wall "
+              "slots) and the skin test; build = of detect, the builds, which carry each contact's history "
+              "to its new slot (the history remap); forces = pair and wall range tests + contact laws "
+              "(history in place); gather = each particle's contact forces summed; integ = integration and "
+              "the next sort's cell scan; hooks = recorders and output (the energy guard's share is in the JSON, "
+              "energy_check_s); "
               "ns/contact = forces phase x threads / active contact-steps; nblist = neighbour-list builds "
               "in the run (contact.neighbour_skin_fraction)\n");
   return 0;

@@ -119,7 +119,9 @@ static std::string write_diagnostic(RunContext& ctx, const Simulation& sim) {
 std::string phase_times_json(const PhaseTimes& p, int indent) {
   JsonObject ph;
   ph.num("sort_s", p.sort).num("detect_s", p.detect).num("forces_s", p.forces)
-      .num("gather_and_integrate_s", p.gather_integrate).num("recorders_s", p.hooks)
+      .num("gather_s", p.gather).num("integrate_s", p.integrate)
+      .num("gather_and_integrate_s", p.gather + p.integrate).num("recorders_s", p.hooks)
+      .num("energy_check_s", p.energy_check)
       .num("neighbour_list_build_s", p.neighbour_build)
       .integer("neighbour_list_builds", int64_t(p.neighbour_builds))
       .integer("fewer_thread_steps", int64_t(p.fewer_thread_steps))

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sched.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -10,6 +11,7 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <vector>
 
 namespace fs = std::filesystem;
 
@@ -31,6 +33,12 @@ std::string json_string(const std::string& json, const std::string& key) {
   std::smatch m;
   std::regex re("\"" + key + "\": \"([^\"]*)\"");
   return std::regex_search(json, m, re) ? m[1].str() : "";
+}
+
+double json_number(const std::string& json, const std::string& key) {
+  std::smatch m;
+  std::regex re("\"" + key + "\": (-?[0-9.eE+-]+)");
+  return std::regex_search(json, m, re) ? std::stod(m[1].str()) : std::nan("");
 }
 
 fs::path tmpdir(const std::string& name) {
@@ -64,6 +72,41 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
   EXPECT_NE(s1.find("\"forces_s\": "), std::string::npos);  // the phase times (docs/cli.md)
   EXPECT_TRUE(fs::exists(d / "t1" / "config.toml"));
   EXPECT_TRUE(fs::exists(d / "t1" / "run.log"));
+  fs::remove_all(d);
+}
+
+// granaria bench: one row per thread count, the same state at 1 and 2 threads, and phase
+// times (docs/cli.md) that are disjoint parts of the measured run: their sum cannot exceed its
+// wall time, and the untimed rest (thread start-up, the step's bookkeeping) is small.
+TEST(Cli, BenchPhasesArePartsOfTheRunAndThreadCountsGiveTheSameState) {
+  const fs::path d = tmpdir("bench");
+  fs::create_directories(d);
+  const fs::path js = d / "bench.json";
+  ASSERT_EQ(sh(bin + " bench --scene hard --threads 1,2 --steps 200 --repeat 1 --json " + js.string()), 0);
+  const std::string j = read(js);
+  std::vector<std::string> rows;
+  for (size_t at = j.find("\"scene\""), next; at != std::string::npos; at = next)
+    next = j.find("\"scene\"", at + 1), rows.push_back(j.substr(at, next == std::string::npos ? next : next - at));
+  ASSERT_EQ(rows.size(), 2u) << j;
+  EXPECT_EQ(json_string(rows[0], "state_digest"), json_string(rows[1], "state_digest"));
+  EXPECT_EQ(json_string(rows[0], "state_digest").size(), 64u);
+  for (const std::string& r : rows) {
+    const double steps = json_number(r, "steps"), n = json_number(r, "particles");
+    const double wall = steps * n / json_number(r, "particle_steps_per_s");
+    double sum = 0;
+    for (const char* k : {"sort_s", "detect_s", "forces_s", "gather_s", "integrate_s", "recorders_s", "energy_check_s"}) {
+      const double v = json_number(r, k);
+      EXPECT_GE(v, 0.0) << k << "\n" << r;
+      sum += v;
+    }
+    EXPECT_GT(json_number(r, "gather_s"), 0.0) << r;
+    EXPECT_GT(json_number(r, "integrate_s"), 0.0) << r;
+    EXPECT_DOUBLE_EQ(json_number(r, "gather_and_integrate_s"),
+                     json_number(r, "gather_s") + json_number(r, "integrate_s"));
+    EXPECT_LE(json_number(r, "neighbour_list_build_s"), json_number(r, "detect_s"));
+    EXPECT_LE(sum, wall * (1 + 1e-6)) << r;
+    EXPECT_GE(sum, 0.9 * wall) << r;
+  }
   fs::remove_all(d);
 }
 
@@ -143,14 +186,6 @@ TEST(Cli, BoundThreadsRunOnDifferentCpus) {
   if (cpus.empty()) GTEST_SKIP() << "no OMP_DISPLAY_AFFINITY output";
   EXPECT_EQ(cpus.size(), 2u) << out;
 }
-
-namespace {
-double json_number(const std::string& json, const std::string& key) {
-  std::smatch m;
-  std::regex re("\"" + key + "\": (-?[0-9.eE+-]+)");
-  return std::regex_search(json, m, re) ? std::stod(m[1].str()) : -1.0;
-}
-}  // namespace
 
 // scripts/size_scaling.sh (SCENE=bed) times K x K copies of the settled 3D bed, each in a box of
 // its own (scripts/tile_packing.py), as a packing of the same density at every N. That holds

@@ -69,7 +69,8 @@ void engine_phases(benchmark::State& state) {
   state.counters["sort_ns"] = 1e9 * (t1.sort - t0.sort) / ps;
   state.counters["detect_ns"] = 1e9 * (t1.detect - t0.detect) / ps;
   state.counters["forces_ns"] = 1e9 * (t1.forces - t0.forces) / ps;
-  state.counters["integrate_ns"] = 1e9 * (t1.gather_integrate - t0.gather_integrate) / ps;
+  state.counters["gather_ns"] = 1e9 * (t1.gather - t0.gather) / ps;
+  state.counters["integrate_ns"] = 1e9 * (t1.integrate - t0.integrate) / ps;
   state.SetItemsProcessed(int64_t(ps));
 }
 
