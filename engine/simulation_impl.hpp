@@ -1298,22 +1298,40 @@ class SimulationT final : public Simulation {
 
   // ---- energy guard ---------------------------------------------------------------------------
   // Kinetic, gravitational (-m g.x) and stored contact energy of the state after a step, over
-  // this step's contact lists (valid until the next sort). Serial: the guard's verdict must not
-  // depend on the thread count.
+  // this step's contact lists (valid until the next sort). In fixed chunks of store indices,
+  // in parallel, the chunks' sums then added in chunk order: the guard's verdict does not
+  // depend on the thread count. (Serial, it was 2% of adhe's step at 2 threads: bench, 2000 steps.)
   struct Energy {
     double kinetic = 0, gravity = 0, contacts = 0;
     double contacts_abs = 0;  // sum of |U| per contact (JKR bonds store negative energy)
     double mechanical() const { return kinetic + gravity + contacts; }
   };
-  Energy energy_now() const {
+  static constexpr size_t kEnergyChunk = 256;  // store indices a chunk
+  Energy energy_now() {
+    const size_t n = st_.size(), nc = (n + kEnergyChunk - 1) / kEnergyChunk;
+    energy_parts_.resize(nc);
+    pool_.run([&](int t, int nt) {
+      for (size_t c = nc * size_t(t) / size_t(nt), ce = nc * size_t(t + 1) / size_t(nt); c < ce; ++c)
+        energy_parts_[c] = energy_chunk(c * kEnergyChunk, std::min(n, (c + 1) * kEnergyChunk));
+    });
     Energy e;
-    e.kinetic = kinetic_energy();
+    for (const Energy& q : energy_parts_)
+      e.kinetic += q.kinetic, e.gravity += q.gravity, e.contacts += q.contacts, e.contacts_abs += q.contacts_abs;
+    return e;
+  }
+  // Store indices [b, e): their kinetic and gravitational energy, their pairs as i (by store
+  // index, then ascending partner id) and their walls (in wall order).
+  Energy energy_chunk(size_t b, size_t e_) const {
+    Energy e;
     const Vec3 g = spec_.gravity;
-    for (size_t p = 0; p < st_.size(); ++p)
+    for (size_t p = b; p < e_; ++p) {
+      const double v2 = st_.vx[p] * st_.vx[p] + st_.vy[p] * st_.vy[p] + st_.vz[p] * st_.vz[p];
+      const double w2 = st_.wx[p] * st_.wx[p] + st_.wy[p] * st_.wy[p] + st_.wz[p] * st_.wz[p];
+      e.kinetic += 0.5 * st_.mass[p] * v2 + 0.5 * st_.inertia[p] * w2;
       e.gravity -= st_.mass[p] * (g[0] * st_.x[p] + g[1] * st_.y[p] + g[2] * st_.z[p]);
+    }
     const size_t nm = spec_.materials.size(), nw = spec_.walls.size();
-    // Pairs by store index of i, then ascending partner id: a fixed order for a given store.
-    for (size_t p = 0; p < st_.size(); ++p) {
+    for (size_t p = b; p < e_; ++p) {
       const uint32_t row = row_of_[p];
       for (uint32_t k = sl_.g_start[row]; k < sl_.g_start[row + 1]; ++k) {
         const uint32_t ent = sl_.g_list[k], s = ent >> 1;
@@ -1329,10 +1347,6 @@ class SimulationT final : public Simulation {
         const double u = Law::energy(pp_params_[st_.material[i] * nm + st_.material[j]], g2, sl_.hist[s]);
         e.contacts += u, e.contacts_abs += std::abs(u);
       }
-    }
-    // Walls by store index, then wall index.
-    for (size_t p = 0; p < st_.size(); ++p) {
-      const uint32_t row = row_of_[p];
       for (uint32_t k = sl_.w_start[row]; k < sl_.w_start[row + 1]; ++k) {
         if (!sl_.w_live[k]) continue;
         const uint32_t w = sl_.w_wall[k];
@@ -1749,6 +1763,7 @@ class SimulationT final : public Simulation {
   bool cells_valid_ = false;
   size_t active_pairs_ = 0, active_walls_ = 0;
   PhaseTimes times_;
+  std::vector<Energy> energy_parts_;  // energy_now's chunk sums
   Clock::time_point gather_end_;  // set by thread 0 between the two passes of move_particles
   struct EnergySample {
     uint64_t step;

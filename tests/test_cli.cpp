@@ -161,6 +161,26 @@ TEST(Cli, TimeStepFarAboveRayleighEndsInBlowUpErrorWithoutNaN) {
 // With OpenMP binding (OMP_PROC_BIND / OMP_PLACES) the runtime binds the initial thread to the
 // first place before main, and main's re-execution (io/main.cpp) kept that one-CPU mask: both
 // threads then shared a core (3x slower). They must land on different CPUs.
+// The energy guard sums its energies in parallel, in fixed chunks of 256 particles (the quick
+// scene's 400 make two): at 2 dt_R it stops the run at the same step with the same figures (to
+// the message's 6 digits) at 1 and 2 threads (at 1.5 and 3 dt_R the overlap guard stops it first).
+TEST(Cli, EnergyGuardStopsAtTheSameStepWithTheSameFiguresAt1And2Threads) {
+  const fs::path d = tmpdir("guard");
+  std::string msg[2];
+  for (int th : {1, 2}) {
+    const fs::path o = d / (th == 1 ? "t1" : "t2");
+    const std::string args = " --set time.dt_fraction=2.0 --set time.allow_above_rayleigh=true"
+                             " --set run.min_particles_per_thread=0 --threads ";
+    EXPECT_EQ(sh(bin + " run " + quick + args + (th == 1 ? "1" : "2") + " --out " + o.string()), 3);
+    const std::string s = read(o / "summary.json");
+    EXPECT_EQ(json_string(s, "exit_reason"), "blow_up");
+    msg[th - 1] = json_string(s, "error");
+  }
+  EXPECT_NE(msg[0].find("mechanical energy"), std::string::npos) << msg[0];
+  EXPECT_EQ(msg[0], msg[1]);
+  fs::remove_all(d);
+}
+
 TEST(Cli, BoundThreadsRunOnDifferentCpus) {
   cpu_set_t mask;
   CPU_ZERO(&mask);
