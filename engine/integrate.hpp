@@ -215,6 +215,101 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
   if (_mm_movemask_epi8(_mm_cmpeq_epi32(diff, _mm_setzero_si128())) != 0xffff) A.changed = 1;
   return p;
 }
+
+// 3D, the particles [b, e) two at a time, as integrate_pairs_2d with the third axis and the
+// full spin: the scalar form's operations in its order per lane (six divisions a particle in
+// three divpd). Returns the first index left for the scalar form.
+inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, const ScanGrid& G,
+                               long b, long e, IntegrateAcc& A) {
+  const double* __restrict mass = M.mass;
+  const double* __restrict inertia = M.inertia;
+  const double* __restrict f[3] = {M.f[0], M.f[1], M.f[2]};
+  const double* __restrict t[3] = {M.t[0], M.t[1], M.t[2]};
+  double* __restrict v[3] = {M.v[0], M.v[1], M.v[2]};
+  double* __restrict w[3] = {M.w[0], M.w[1], M.w[2]};
+  double* __restrict x[3] = {M.x[0], M.x[1], M.x[2]};
+  const double* __restrict x0[3] = {G.x0, G.y0, G.z0};
+  const uint32_t* __restrict row_of = G.row_of;
+  const uint32_t* __restrict old = G.old;
+  uint32_t* __restrict cell = G.cell;
+  const bool track = G.track, compare = G.compare;
+  const bool undamped = P.beta == 0.0, absolute = P.absolute;
+  const __m128d dt = _mm_set1_pd(P.dt), beta = _mm_set1_pd(P.beta);
+  const __m128d half = _mm_set1_pd(0.5), one = _mm_set1_pd(1.0);
+  __m128d lo[3], hi[3], inv[3], last[3], xlo[3];
+  for (int d = 0; d < 3; ++d)
+    lo[d] = _mm_set1_pd(G.lo[d]), hi[d] = _mm_set1_pd(G.hi[d]), inv[d] = _mm_set1_pd(G.inv[d]),
+    last[d] = _mm_set1_pd(double(G.nc[d] - 1)), xlo[d] = _mm_set1_pd(A.lo[d]);
+  // The cell number in doubles, exact below 2e8 cells (setup_grid), as in integrate_pairs_2d.
+  const __m128d nc0 = _mm_set1_pd(double(G.nc[0])), nc01 = _mm_set1_pd(double(G.nc[0] * G.nc[1]));
+  __m128d d2 = _mm_set1_pd(A.d2);
+  __m128i diff = _mm_setzero_si128();
+  long p = b;
+  for (; p + 1 < e; p += 2) {
+    const __m128d m = _mm_loadu_pd(mass + p), I = _mm_loadu_pd(inertia + p);
+    __m128d vv[3], ww[3], xx[3], ct = one, cr = one;
+    if (!undamped)
+      ct = _mm_mul_pd(_mm_mul_pd(absolute ? _mm_div_pd(beta, m) : beta, half), dt),
+      cr = _mm_mul_pd(_mm_mul_pd(absolute ? _mm_div_pd(beta, I) : beta, half), dt);
+    for (int d = 0; d < 3; ++d) {
+      const __m128d a = _mm_mul_pd(_mm_div_pd(_mm_loadu_pd(f[d] + p), m), dt);  // F / m * dt
+      vv[d] = _mm_loadu_pd(v[d] + p);
+      if (undamped) {
+        vv[d] = _mm_add_pd(vv[d], a);
+      } else {
+        vv[d] = _mm_div_pd(_mm_add_pd(_mm_mul_pd(vv[d], _mm_sub_pd(one, ct)), a), _mm_add_pd(one, ct));
+      }
+      xx[d] = _mm_add_pd(_mm_loadu_pd(x[d] + p), _mm_mul_pd(vv[d], dt));
+    }
+    for (int d = 0; d < 3; ++d) {
+      const __m128d a = _mm_mul_pd(_mm_div_pd(_mm_loadu_pd(t[d] + p), I), dt);  // T / I * dt
+      ww[d] = _mm_loadu_pd(w[d] + p);
+      if (undamped) {
+        ww[d] = _mm_add_pd(ww[d], a);
+      } else {
+        ww[d] = _mm_div_pd(_mm_add_pd(_mm_mul_pd(ww[d], _mm_sub_pd(one, cr)), a), _mm_add_pd(one, cr));
+      }
+    }
+    for (int d = 0; d < 3; ++d) {
+      _mm_storeu_pd(v[d] + p, vv[d]), _mm_storeu_pd(w[d] + p, ww[d]), _mm_storeu_pd(x[d] + p, xx[d]);
+      xlo[d] = _mm_min_pd(xx[d], xlo[d]);
+    }
+    // isfinite(v_x + v_y + v_z + w_x + w_y + w_z), summed in that order
+    const int fin = finite_lanes(_mm_add_pd(
+        _mm_add_pd(_mm_add_pd(_mm_add_pd(_mm_add_pd(vv[0], vv[1]), vv[2]), ww[0]), ww[1]), ww[2]));
+    if (fin != 3) A.bad = std::min(A.bad, (fin & 1) ? p + 1 : p);
+    if (track) {  // std::max(acc, d2) keeps acc for a NaN d2; so does maxpd(d2, acc)
+      const uint32_t r0 = row_of[p], r1 = row_of[p + 1];
+      __m128d s2 = _mm_setzero_pd();
+      for (int d = 0; d < 3; ++d) {
+        const __m128d dx = _mm_sub_pd(xx[d], _mm_set_pd(x0[d][r1], x0[d][r0]));
+        s2 = d == 0 ? _mm_mul_pd(dx, dx) : _mm_add_pd(s2, _mm_mul_pd(dx, dx));
+      }
+      d2 = _mm_max_pd(s2, d2);
+    }
+    __m128d in = _mm_and_pd(_mm_cmpge_pd(xx[0], lo[0]), _mm_cmple_pd(xx[0], hi[0]));
+    for (int d = 1; d < 3; ++d)
+      in = _mm_and_pd(in, _mm_and_pd(_mm_cmpge_pd(xx[d], lo[d]), _mm_cmple_pd(xx[d], hi[d])));
+    if (_mm_movemask_pd(in) != 3) {  // NaN compares false
+      double d2s = 0;
+      for (long q : {p, p + 1}) scan_cell<3>(G, q, x[0][q], x[1][q], x[2][q], d2s, A.sbad, A.changed);
+      continue;
+    }
+    __m128d cc[3];
+    for (int d = 0; d < 3; ++d)
+      cc[d] = _mm_cvtepi32_pd(_mm_cvttpd_epi32(_mm_min_pd(_mm_mul_pd(_mm_sub_pd(xx[d], lo[d]), inv[d]), last[d])));
+    const __m128i c = _mm_cvttpd_epi32(_mm_add_pd(_mm_add_pd(cc[0], _mm_mul_pd(nc0, cc[1])), _mm_mul_pd(nc01, cc[2])));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(cell + p), c);
+    if (compare)
+      diff = _mm_or_si128(diff, _mm_xor_si128(c, _mm_loadl_epi64(reinterpret_cast<const __m128i*>(old + p))));
+  }
+  auto lane_max = [](__m128d u) { return std::max(_mm_cvtsd_f64(u), _mm_cvtsd_f64(_mm_unpackhi_pd(u, u))); };
+  auto lane_min = [](__m128d u) { return std::min(_mm_cvtsd_f64(u), _mm_cvtsd_f64(_mm_unpackhi_pd(u, u))); };
+  A.d2 = std::max(A.d2, lane_max(d2));
+  for (int d = 0; d < 3; ++d) A.lo[d] = std::min(A.lo[d], lane_min(xlo[d]));
+  if (_mm_movemask_epi8(_mm_cmpeq_epi32(diff, _mm_setzero_si128())) != 0xffff) A.changed = 1;
+  return p;
+}
 #endif
 
 // The particles [b, e): the two-lane form where it applies, else one at a time.
@@ -222,8 +317,13 @@ template <int Dim>
 inline void integrate_block(const MotionFields& M, const MotionParams& P, const ScanGrid& G,
                             long b, long e, bool check_inert, IntegrateAcc& A) {
 #if defined(__SSE2__)
-  if constexpr (Dim == 2)
+  // The pairs' forms leave at most the odd last particle.
+  if constexpr (Dim == 2) {
     if (!check_inert) b = integrate_pairs_2d(M, P, G, b, e, A);
+  } else {
+    b = integrate_pairs_3d(M, P, G, b, e, A);
+  }
+  if (b + 1 == e) return integrate_one<Dim>(M, P, G, b, check_inert, A);
 #endif
   for (long p = b; p < e; ++p) integrate_one<Dim>(M, P, G, p, check_inert, A);
 }

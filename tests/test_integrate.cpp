@@ -1,6 +1,6 @@
-// The integration and sort scan of engine/integrate.hpp: the two-lane quasi-2D form against
-// the one-particle form, bit for bit, over every damping form, odd blocks and the edge cases
-// (the domain's faces, a particle outside, non-finite forces and torques).
+// The integration and sort scan of engine/integrate.hpp: the two-lane quasi-2D and 3D forms
+// against the one-particle form, bit for bit, over every damping form, odd blocks and the edge
+// cases (the domain's faces, a particle outside, non-finite forces and torques).
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -165,6 +165,113 @@ TEST(Integrate, ScanFindsTheFirstBadParticleAndTheFaceCells) {
     if (y < ylo) ylo = y;
   EXPECT_EQ(A.lo[1], ylo);
   EXPECT_EQ(A.lo[0], -0.01);  // particle 10, outside
+}
+
+// 3D: every field of every particle, the domain [0, 0.2] x [0, 0.5] x [0, 0.1] (a 7 x 17 x 5
+// grid), the same kinds of edge cases on every axis.
+struct State3 {
+  std::vector<double> mass, inertia, f[3], t[3], v[3], w[3], x[3], x0[3];
+  std::vector<uint32_t> row_of, old, cell;
+  MotionFields fields() {
+    MotionFields M{};
+    M.mass = mass.data(), M.inertia = inertia.data();
+    for (int d = 0; d < 3; ++d)
+      M.f[d] = f[d].data(), M.t[d] = t[d].data(), M.v[d] = v[d].data(), M.w[d] = w[d].data(), M.x[d] = x[d].data();
+    return M;
+  }
+  bool same(const State3& o) const {
+    for (int d = 0; d < 3; ++d)
+      if (!same_bits(v[d], o.v[d]) || !same_bits(w[d], o.w[d]) || !same_bits(x[d], o.x[d])) return false;
+    return cell == o.cell;
+  }
+};
+constexpr double kHi3[3] = {0.2, 0.5, 0.1};
+constexpr long kNc3[3] = {7, 17, 5};
+
+State3 make_state3(long n, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  State3 s;
+  auto fill = [&](std::vector<double>& v, double lo, double hi) {
+    v.resize(size_t(n));
+    for (auto& e : v) e = lo + (hi - lo) * u(rng);
+  };
+  fill(s.mass, 1e-4, 3e-3), fill(s.inertia, 1e-10, 1e-8);
+  for (int d = 0; d < 3; ++d) {
+    fill(s.f[d], -0.05, 0.05), fill(s.t[d], -1e-5, 1e-5), fill(s.v[d], -1.0, 1.0), fill(s.w[d], -50, 50);
+    fill(s.x[d], 0.0, kHi3[d]);
+    s.x0[d] = s.x[d];
+    for (auto& e : s.x0[d]) e += 1e-4 * (u(rng) - 0.5);
+  }
+  for (long p = 0; p < n; p += 4)  // at rest: the new velocity is F / m dt alone
+    for (int d = 0; d < 3; ++d) s.v[d][size_t(p)] = s.w[d][size_t(p)] = 0;
+  s.row_of.resize(size_t(n));
+  for (long p = 0; p < n; ++p) s.row_of[size_t(p)] = uint32_t((p * 41) % n);
+  s.old.resize(size_t(n));
+  for (auto& c : s.old) c = uint32_t(u(rng) * 7 * 17 * 5);
+  s.cell.assign(size_t(n), 12345u);
+  auto rest = [&](long p, int d, double at) { s.x[d][size_t(p)] = at, s.v[d][size_t(p)] = 0, s.f[d][size_t(p)] = 0; };
+  rest(5, 0, 0.2), rest(6, 1, 0.5), rest(7, 2, 0.1), rest(8, 2, 0.0), rest(9, 0, 0.0);  // faces
+  rest(10, 2, -0.01);                                                                 // outside, in z
+  rest(13, 1, 0.51);                                                                  // outside, in y
+  s.f[2][20] = std::numeric_limits<double>::quiet_NaN();
+  s.t[0][31] = std::numeric_limits<double>::infinity();
+  s.t[1][33] = -std::numeric_limits<double>::infinity();
+  return s;
+}
+
+ScanGrid grid3(State3& s, bool track, bool compare) {
+  ScanGrid G{};
+  for (int d = 0; d < 3; ++d) G.lo[d] = 0, G.hi[d] = kHi3[d], G.nc[d] = kNc3[d], G.inv[d] = kNc3[d] / kHi3[d];
+  G.track = track, G.compare = compare;
+  G.row_of = s.row_of.data(), G.x0 = s.x0[0].data(), G.y0 = s.x0[1].data(), G.z0 = s.x0[2].data();
+  G.old = s.old.data(), G.cell = s.cell.data();
+  return G;
+}
+
+TEST(Integrate, TwoLane3DFormMatchesTheScalarFormBitForBit) {
+#if !defined(__SSE2__)
+  GTEST_SKIP() << "no SSE2: the one-particle form is the only form";
+#endif
+  const long n = 259;
+  const MotionParams forms[] = {{1.6446e-7, 0.0, false}, {1.6446e-7, 80.0, false}, {8.2228e-8, 2e-3, true}};
+  int cases = 0;
+  for (const MotionParams& P : forms)
+    for (int flags = 0; flags < 4; ++flags)
+      for (long b : {0L, 3L})
+        for (long e : {n, n - 1, 42L}) {
+          State3 a = make_state3(n, 11u + unsigned(flags)), c = a;
+          const ScanGrid Ga = grid3(a, flags & 1, flags & 2), Gc = grid3(c, flags & 1, flags & 2);
+          constexpr double inf = std::numeric_limits<double>::infinity();
+          IntegrateAcc Aa{n, n, 0, 0.0, {inf, inf, inf}}, Ac = Aa;
+          integrate_block<3>(a.fields(), P, Ga, b, e, false, Aa);
+          for (long p = b; p < e; ++p) integrate_one<3>(c.fields(), P, Gc, p, false, Ac);
+          SCOPED_TRACE(::testing::Message() << "beta " << P.beta << " absolute " << P.absolute
+                                            << " flags " << flags << " block [" << b << ", " << e << ")");
+          EXPECT_TRUE(a.same(c));
+          EXPECT_EQ(Aa.bad, Ac.bad);
+          EXPECT_EQ(Aa.sbad, Ac.sbad);
+          EXPECT_EQ(Aa.changed, Ac.changed);
+          EXPECT_EQ(std::memcmp(&Aa.d2, &Ac.d2, sizeof(double)), 0) << Aa.d2 << " vs " << Ac.d2;
+          for (int d = 0; d < 3; ++d) EXPECT_EQ(Aa.lo[d], Ac.lo[d]) << d;
+          ++cases;
+        }
+  EXPECT_EQ(cases, 3 * 4 * 2 * 3);
+  // What the comparison relies on: the cases are there (against the definitions).
+  State3 s = make_state3(64, 3u);
+  const ScanGrid G = grid3(s, true, true);
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  IntegrateAcc A{64, 64, 0, 0.0, {inf, inf, inf}};
+  integrate_block<3>(s.fields(), MotionParams{1e-6, 0.0, false}, G, 0, 64, false, A);
+  EXPECT_EQ(A.bad, 20);   // NaN f_z (31 and 33 have infinite torques)
+  EXPECT_EQ(A.sbad, 10);  // z < lo
+  EXPECT_EQ(s.cell[7] / (7u * 17u), 4u);  // z == hi: the last layer
+  EXPECT_EQ(s.cell[8] / (7u * 17u), 0u);  // z == lo: the first
+  EXPECT_EQ(s.cell[5] % 7u, 6u);          // x == hi: the last column
+  EXPECT_EQ(s.cell[6] / 7u % 17u, 16u);   // y == hi: the last row
+  EXPECT_EQ(s.cell[13], 0u);              // outside in y
+  EXPECT_EQ(A.lo[2], -0.01);
+  EXPECT_GT(A.d2, 0.0);
 }
 
 }  // namespace
