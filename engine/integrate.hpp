@@ -217,8 +217,8 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
 }
 
 // 3D, the particles [b, e) two at a time, as integrate_pairs_2d with the third axis and the
-// full spin: the scalar form's operations in its order per lane (six divisions a particle in
-// three divpd). Returns the first index left for the scalar form.
+// full spin: the scalar form's operations in its order per lane (a pair's twelve divisions in
+// six divpd). Returns the first index left for the scalar form.
 inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, const ScanGrid& G,
                                long b, long e, IntegrateAcc& A) {
   const double* __restrict mass = M.mass;

@@ -180,12 +180,13 @@ class SimulationT final : public Simulation {
 
   double kinetic_energy() const override {
     double e = 0;
-    for (size_t p = 0; p < st_.size(); ++p) {
-      const double v2 = st_.vx[p] * st_.vx[p] + st_.vy[p] * st_.vy[p] + st_.vz[p] * st_.vz[p];
-      const double w2 = st_.wx[p] * st_.wx[p] + st_.wy[p] * st_.wy[p] + st_.wz[p] * st_.wz[p];
-      e += 0.5 * st_.mass[p] * v2 + 0.5 * st_.inertia[p] * w2;
-    }
+    for (size_t p = 0; p < st_.size(); ++p) e += kinetic_energy(p);
     return e;
+  }
+  double kinetic_energy(size_t p) const {  // translation + rotation
+    const double v2 = st_.vx[p] * st_.vx[p] + st_.vy[p] * st_.vy[p] + st_.vz[p] * st_.vz[p];
+    const double w2 = st_.wx[p] * st_.wx[p] + st_.wy[p] * st_.wy[p] + st_.wz[p] * st_.wz[p];
+    return 0.5 * st_.mass[p] * v2 + 0.5 * st_.inertia[p] * w2;
   }
 
   // In ascending keys, (a, b) for pairs and (particle id, wall) for walls: the same file
@@ -1325,9 +1326,7 @@ class SimulationT final : public Simulation {
     Energy e;
     const Vec3 g = spec_.gravity;
     for (size_t p = b; p < e_; ++p) {
-      const double v2 = st_.vx[p] * st_.vx[p] + st_.vy[p] * st_.vy[p] + st_.vz[p] * st_.vz[p];
-      const double w2 = st_.wx[p] * st_.wx[p] + st_.wy[p] * st_.wy[p] + st_.wz[p] * st_.wz[p];
-      e.kinetic += 0.5 * st_.mass[p] * v2 + 0.5 * st_.inertia[p] * w2;
+      e.kinetic += kinetic_energy(p);
       e.gravity -= st_.mass[p] * (g[0] * st_.x[p] + g[1] * st_.y[p] + g[2] * st_.z[p]);
     }
     const size_t nm = spec_.materials.size(), nw = spec_.walls.size();

@@ -74,10 +74,12 @@ ScanGrid grid(State& s, bool track, bool compare) {
   return G;
 }
 
-TEST(Integrate, TwoLaneFormMatchesTheScalarFormBitForBit) {
-#if !defined(__SSE2__)
-  GTEST_SKIP() << "no SSE2: the one-particle form is the only form";
-#endif
+// The two-lane form (integrate_block) against the one-particle form, bit for bit: three
+// damping forms x the scan's track and compare flags x blocks [b, e) with even and odd ends.
+// make(n, seed): a state; grid_of(state, track, compare): its scan grid; same(a, c): its
+// velocities, spins, positions and cells equal.
+template <int Dim, class Make, class Grid, class Same>
+void expect_forms_agree(unsigned seed, Make make, Grid grid_of, Same same) {
   const long n = 259;
   const MotionParams forms[] = {{1.6446e-7, 0.0, false}, {1.6446e-7, 80.0, false}, {8.2228e-8, 2e-3, true}};
   int cases = 0;
@@ -85,26 +87,33 @@ TEST(Integrate, TwoLaneFormMatchesTheScalarFormBitForBit) {
     for (int flags = 0; flags < 4; ++flags)
       for (long b : {0L, 3L})
         for (long e : {n, n - 1, 42L}) {
-          State a = make_state(n, 7u + unsigned(flags)), c = a;
-          const ScanGrid Ga = grid(a, flags & 1, flags & 2), Gc = grid(c, flags & 1, flags & 2);
+          auto a = make(n, seed + unsigned(flags)), c = a;
+          const ScanGrid Ga = grid_of(a, flags & 1, flags & 2), Gc = grid_of(c, flags & 1, flags & 2);
           constexpr double inf = std::numeric_limits<double>::infinity();
           IntegrateAcc Aa{n, n, 0, 0.0, {inf, inf, inf}}, Ac = Aa;
-          integrate_block<2>(a.fields(), P, Ga, b, e, false, Aa);
-          for (long p = b; p < e; ++p) integrate_one<2>(c.fields(), P, Gc, p, false, Ac);
+          integrate_block<Dim>(a.fields(), P, Ga, b, e, false, Aa);
+          for (long p = b; p < e; ++p) integrate_one<Dim>(c.fields(), P, Gc, p, false, Ac);
           SCOPED_TRACE(::testing::Message() << "beta " << P.beta << " absolute " << P.absolute
                                             << " flags " << flags << " block [" << b << ", " << e << ")");
-          EXPECT_TRUE(same_bits(a.vx, c.vx) && same_bits(a.vy, c.vy) && same_bits(a.wz, c.wz));
-          EXPECT_TRUE(same_bits(a.x, c.x) && same_bits(a.y, c.y));
-          EXPECT_EQ(a.cell, c.cell);
+          EXPECT_TRUE(same(a, c));
           EXPECT_EQ(Aa.bad, Ac.bad);
           EXPECT_EQ(Aa.sbad, Ac.sbad);
           EXPECT_EQ(Aa.changed, Ac.changed);
           EXPECT_EQ(std::memcmp(&Aa.d2, &Ac.d2, sizeof(double)), 0) << Aa.d2 << " vs " << Ac.d2;
-          EXPECT_EQ(Aa.lo[0], Ac.lo[0]);
-          EXPECT_EQ(Aa.lo[1], Ac.lo[1]);
+          for (int d = 0; d < Dim; ++d) EXPECT_EQ(Aa.lo[d], Ac.lo[d]) << d;
           ++cases;
         }
   EXPECT_EQ(cases, 3 * 4 * 2 * 3);
+}
+
+TEST(Integrate, TwoLaneFormMatchesTheScalarFormBitForBit) {
+#if !defined(__SSE2__)
+  GTEST_SKIP() << "no SSE2: the one-particle form is the only form";
+#endif
+  expect_forms_agree<2>(7u, make_state, grid, [](const State& a, const State& c) {
+    return same_bits(a.vx, c.vx) && same_bits(a.vy, c.vy) && same_bits(a.wz, c.wz) && same_bits(a.x, c.x) &&
+           same_bits(a.y, c.y) && a.cell == c.cell;
+  });
 }
 
 // changed: 0 when every cell is as before, 1 when a single one differs, in either lane (an
@@ -233,30 +242,7 @@ TEST(Integrate, TwoLane3DFormMatchesTheScalarFormBitForBit) {
 #if !defined(__SSE2__)
   GTEST_SKIP() << "no SSE2: the one-particle form is the only form";
 #endif
-  const long n = 259;
-  const MotionParams forms[] = {{1.6446e-7, 0.0, false}, {1.6446e-7, 80.0, false}, {8.2228e-8, 2e-3, true}};
-  int cases = 0;
-  for (const MotionParams& P : forms)
-    for (int flags = 0; flags < 4; ++flags)
-      for (long b : {0L, 3L})
-        for (long e : {n, n - 1, 42L}) {
-          State3 a = make_state3(n, 11u + unsigned(flags)), c = a;
-          const ScanGrid Ga = grid3(a, flags & 1, flags & 2), Gc = grid3(c, flags & 1, flags & 2);
-          constexpr double inf = std::numeric_limits<double>::infinity();
-          IntegrateAcc Aa{n, n, 0, 0.0, {inf, inf, inf}}, Ac = Aa;
-          integrate_block<3>(a.fields(), P, Ga, b, e, false, Aa);
-          for (long p = b; p < e; ++p) integrate_one<3>(c.fields(), P, Gc, p, false, Ac);
-          SCOPED_TRACE(::testing::Message() << "beta " << P.beta << " absolute " << P.absolute
-                                            << " flags " << flags << " block [" << b << ", " << e << ")");
-          EXPECT_TRUE(a.same(c));
-          EXPECT_EQ(Aa.bad, Ac.bad);
-          EXPECT_EQ(Aa.sbad, Ac.sbad);
-          EXPECT_EQ(Aa.changed, Ac.changed);
-          EXPECT_EQ(std::memcmp(&Aa.d2, &Ac.d2, sizeof(double)), 0) << Aa.d2 << " vs " << Ac.d2;
-          for (int d = 0; d < 3; ++d) EXPECT_EQ(Aa.lo[d], Ac.lo[d]) << d;
-          ++cases;
-        }
-  EXPECT_EQ(cases, 3 * 4 * 2 * 3);
+  expect_forms_agree<3>(11u, make_state3, grid3, [](const State3& a, const State3& c) { return a.same(c); });
   // What the comparison relies on: the cases are there (against the definitions).
   State3 s = make_state3(64, 3u);
   const ScanGrid G = grid3(s, true, true);
