@@ -31,16 +31,20 @@ bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
   return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
 }
 
+// v = n draws of u(rng), in [lo, hi).
+void fill_uniform(std::vector<double>& v, long n, double lo, double hi, std::uniform_real_distribution<double>& u,
+                  std::mt19937_64& rng) {
+  v.resize(size_t(n));
+  for (auto& e : v) e = lo + (hi - lo) * u(rng);
+}
+
 // n particles in the domain [0, 0.2] x [0, 0.5] (a 7 x 17 grid), a quarter at rest, some on its
 // faces, one outside, one with a non-finite force and one with a non-finite torque.
 State make_state(long n, unsigned seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> u(0.0, 1.0);
   State s;
-  auto fill = [&](std::vector<double>& v, double lo, double hi) {
-    v.resize(size_t(n));
-    for (auto& e : v) e = lo + (hi - lo) * u(rng);
-  };
+  auto fill = [&](std::vector<double>& v, double lo, double hi) { fill_uniform(v, n, lo, hi, u, rng); };
   fill(s.mass, 1e-4, 3e-3), fill(s.inertia, 1e-10, 1e-8);
   fill(s.fx, -0.05, 0.05), fill(s.fy, -0.08, 0.02), fill(s.tz, -1e-5, 1e-5);
   fill(s.vx, -0.5, 0.5), fill(s.vy, -1.5, 0.5), fill(s.wz, -50, 50);
@@ -201,10 +205,7 @@ State3 make_state3(long n, unsigned seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> u(0.0, 1.0);
   State3 s;
-  auto fill = [&](std::vector<double>& v, double lo, double hi) {
-    v.resize(size_t(n));
-    for (auto& e : v) e = lo + (hi - lo) * u(rng);
-  };
+  auto fill = [&](std::vector<double>& v, double lo, double hi) { fill_uniform(v, n, lo, hi, u, rng); };
   fill(s.mass, 1e-4, 3e-3), fill(s.inertia, 1e-10, 1e-8);
   for (int d = 0; d < 3; ++d) {
     fill(s.f[d], -0.05, 0.05), fill(s.t[d], -1e-5, 1e-5), fill(s.v[d], -1.0, 1.0), fill(s.w[d], -50, 50);
