@@ -1489,7 +1489,14 @@ class SimulationT final : public Simulation {
     const uint8_t* __restrict live = sl_.live.data();
     // In 3D a slot out of range is read as this +0: its own fc is stale and, in a large store,
     // out of cache (the 500,000 gas: gather + integrate 34.4 -> 28.6-30.1 ns a particle-step).
+    // It is selected by a mask, not a branch (which mispredicts: 58% of a settled bed's slots
+    // are live): the 5,000 bed's gather 43 -> 26 ns a particle-step at 1 thread.
     static constexpr SlotForce zero_fc{};
+    auto slot_fc = [&](uint32_t s) -> const SlotForce* {
+      if constexpr (Dim == 2) return sfc + s;
+      const uintptr_t at = reinterpret_cast<uintptr_t>(sfc + s), z = reinterpret_cast<uintptr_t>(&zero_fc);
+      return reinterpret_cast<const SlotForce*>(z ^ ((z ^ at) & (uintptr_t(0) - uintptr_t(live[s] != 0))));
+    };
     const int tn = touch_team_;
     const bool far = Dim == 3 && size_t(n) >= spec_.far_prefetch_particles;
     const uint8_t* __restrict touch0 = row_touch_[0].data();
@@ -1544,8 +1551,7 @@ class SimulationT final : public Simulation {
           if (p + kGatherAhead < e) {
             const uint32_t q = row_of[p + kGatherAhead];
             if (touch0[q] | touch1[q])
-              for (uint32_t k = gs[q]; k < gs[q + 1]; ++k)
-                if (live[gl[k] >> 1]) __builtin_prefetch(sfc + (gl[k] >> 1));
+              for (uint32_t k = gs[q]; k < gs[q + 1]; ++k) __builtin_prefetch(slot_fc(gl[k] >> 1));
           }
         }
       bool any = touch0[row] | touch1[row];
@@ -1566,7 +1572,7 @@ class SimulationT final : public Simulation {
 #endif
           for (uint32_t k = gs[row]; k < gs[row + 1]; ++k) {
             const uint32_t ent = gl[k], s = ent >> 1;
-            const SlotForce& sf = Dim == 2 || live[s] ? sfc[s] : zero_fc;
+            const SlotForce& sf = *slot_fc(s);
             const uint64_t neg = uint64_t(ent & 1) << 63;
             for (int c = f0; c < f1; ++c)
               F[c] += std::bit_cast<double>(std::bit_cast<uint64_t>(sf.f[c]) ^ neg);
