@@ -4,18 +4,24 @@
 // cell, the domain test, the displacement since the neighbour list was built).
 //   v^{n+1/2} = [v^{n-1/2}(1 - c dt/2) + (F/m) dt] / (1 + c dt/2),  x^{n+1} = x^n + v^{n+1/2} dt,
 //   c = beta (1/s), or beta/m (Absolute); likewise for the spin with T and I.
-// Two forms: one particle at a time, and (quasi-2D, SSE2) two at a time, one per lane. Each
-// lane does the scalar form's IEEE operations in its order (no -ffast-math, no FMA
-// contraction: -ffp-contract=off in CMakeLists.txt), so both give the same bits
-// (test_integrate.cpp). NaN payloads and signs are not part of that promise: a NaN stops the
+// Three forms: one particle at a time, two at a time (SSE2) and eight at a time (AVX-512F,
+// where the CPU has it), one per lane. Each lane does the scalar form's IEEE operations in its
+// order (no -ffast-math, no FMA contraction: -ffp-contract=off in CMakeLists.txt), so all give
+// the same bits (test_integrate.cpp). NaN payloads and signs are not part of that promise: a NaN stops the
 // run (the guards name the particle).
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
 
+#include <cstdlib>
+#include <string_view>
+
 #if defined(__SSE2__)
 #include <emmintrin.h>
+#endif
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
 #endif
 
 namespace granaria {
@@ -312,10 +318,144 @@ inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, con
 }
 #endif
 
-// The particles [b, e): the two-lane form where it applies, else one at a time.
+#if defined(__x86_64__) && defined(__GNUC__)
+#define GRANARIA_EIGHT_LANES 1
+// The forms above with eight particles a time in AVX-512 lanes (chosen at run time,
+// eight_lanes()): the same IEEE operations per lane in the same order, so the same bits. The
+// integration is bound by its divisions (3D with damping: twelve a particle), and a 512-bit
+// divide takes as long as a 128-bit one on this machine kind (docs/performance.md, session
+// 22). Returns the first index left for the narrower forms.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"  // __m512d in and out of an always-inlined helper
+// GCC 12's AVX-512 intrinsics start some results from an undefined vector (GCC bug 105593).
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+// One axis of v (f = F, by = m, c = ct) or w (T, I, cr) for eight particles from q: the
+// scalar form's update, stored and returned.
+__attribute__((target("avx512f"), always_inline)) inline __m512d octet_axis_step(double* q, const double* f,
+                                                                              __m512d by, __m512d c, __m512d dt,
+                                                                              bool undamped) {
+  const __m512d one = _mm512_set1_pd(1.0);
+  const __m512d a = _mm512_mul_pd(_mm512_div_pd(_mm512_loadu_pd(f), by), dt);  // F / m * dt
+  __m512d u = _mm512_loadu_pd(q);
+  u = undamped ? _mm512_add_pd(u, a)
+               : _mm512_div_pd(_mm512_add_pd(_mm512_mul_pd(u, _mm512_sub_pd(one, c)), a), _mm512_add_pd(one, c));
+  _mm512_storeu_pd(q, u);
+  return u;
+}
+
+template <int Dim>
+__attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, const MotionParams& P,
+                                                         const ScanGrid& G, long b, long e, IntegrateAcc& A) {
+  constexpr int nf = Dim, nt0 = Dim == 2 ? 2 : 0;  // velocity axes; first spin axis
+  const double* __restrict mass = M.mass;
+  const double* __restrict inertia = M.inertia;
+  const double* __restrict x0[3] = {G.x0, G.y0, G.z0};
+  const uint32_t* __restrict row_of = G.row_of;
+  const uint32_t* __restrict old = G.old;
+  uint32_t* __restrict cell = G.cell;
+  const bool track = G.track, compare = G.compare;
+  const bool undamped = P.beta == 0.0, absolute = P.absolute;
+  const __m512d dt = _mm512_set1_pd(P.dt), beta = _mm512_set1_pd(P.beta);
+  const __m512d half = _mm512_set1_pd(0.5), one = _mm512_set1_pd(1.0);
+  const __m512i abs_mask = _mm512_set1_epi64(0x7fffffffffffffffLL);
+  const __m512d inf = _mm512_set1_pd(std::numeric_limits<double>::infinity());
+  __m512d lo[3], hi[3], inv[3], last[3], xlo[3];
+  for (int d = 0; d < Dim; ++d)
+    lo[d] = _mm512_set1_pd(G.lo[d]), hi[d] = _mm512_set1_pd(G.hi[d]), inv[d] = _mm512_set1_pd(G.inv[d]),
+    last[d] = _mm512_set1_pd(double(G.nc[d] - 1)), xlo[d] = _mm512_set1_pd(A.lo[d]);
+  const __m512d nc0 = _mm512_set1_pd(double(G.nc[0])), nc01 = _mm512_set1_pd(double(G.nc[0] * G.nc[1]));
+  __m512d d2 = _mm512_set1_pd(A.d2);
+  __m256i diff = _mm256_setzero_si256();
+  long p = b;
+  for (; p + 7 < e; p += 8) {
+    const __m512d m = _mm512_loadu_pd(mass + p), I = _mm512_loadu_pd(inertia + p);
+    __m512d ct = one, cr = one;
+    if (!undamped)
+      ct = _mm512_mul_pd(_mm512_mul_pd(absolute ? _mm512_div_pd(beta, m) : beta, half), dt),
+      cr = _mm512_mul_pd(_mm512_mul_pd(absolute ? _mm512_div_pd(beta, I) : beta, half), dt);
+    __m512d vv[3], ww[3], xx[3];
+    for (int d = 0; d < nf; ++d) {
+      vv[d] = octet_axis_step(M.v[d] + p, M.f[d] + p, m, ct, dt, undamped);
+      xx[d] = _mm512_add_pd(_mm512_loadu_pd(M.x[d] + p), _mm512_mul_pd(vv[d], dt));
+      _mm512_storeu_pd(M.x[d] + p, xx[d]);
+      xlo[d] = _mm512_min_pd(xx[d], xlo[d]);
+    }
+    for (int d = nt0; d < 3; ++d) ww[d] = octet_axis_step(M.w[d] + p, M.t[d] + p, I, cr, dt, undamped);
+    // isfinite of v_x + v_y (+ v_z) (+ w_x + w_y) + w_z, summed in that order
+    __m512d sum = vv[0];
+    for (int d = 1; d < nf; ++d) sum = _mm512_add_pd(sum, vv[d]);
+    for (int d = nt0; d < 3; ++d) sum = _mm512_add_pd(sum, ww[d]);
+    const __m512d mag = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(sum), abs_mask));
+    const unsigned fin = _mm512_cmp_pd_mask(mag, inf, _CMP_LT_OQ);
+    if (fin != 0xffu) A.bad = std::min(A.bad, p + __builtin_ctz(~fin & 0xffu));
+    if (track) {  // max(s2, acc) keeps acc for a NaN s2, as std::max(acc, s2)
+      const __m256i r = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(row_of + p));
+      __m512d s2 = _mm512_setzero_pd();
+      for (int d = 0; d < Dim; ++d) {
+        const __m512d dx = _mm512_sub_pd(xx[d], _mm512_i32gather_pd(r, x0[d], 8));
+        s2 = d == 0 ? _mm512_mul_pd(dx, dx) : _mm512_add_pd(s2, _mm512_mul_pd(dx, dx));
+      }
+      d2 = _mm512_max_pd(s2, d2);
+    }
+    unsigned in = 0xffu;  // NaN compares false
+    for (int d = 0; d < Dim; ++d)
+      in &= _mm512_cmp_pd_mask(xx[d], lo[d], _CMP_GE_OQ) & _mm512_cmp_pd_mask(xx[d], hi[d], _CMP_LE_OQ);
+    if (in != 0xffu) {
+      double d2s = 0;
+      for (long q = p; q < p + 8; ++q)
+        scan_cell<Dim>(G, q, M.x[0][q], M.x[1][q], Dim == 3 ? M.x[2][q] : 0.0, d2s, A.sbad, A.changed);
+      continue;
+    }
+    __m512d cc[3];
+    for (int d = 0; d < Dim; ++d)
+      cc[d] = _mm512_cvtepi32_pd(
+          _mm512_cvttpd_epi32(_mm512_min_pd(_mm512_mul_pd(_mm512_sub_pd(xx[d], lo[d]), inv[d]), last[d])));
+    __m512d cn = _mm512_add_pd(cc[0], _mm512_mul_pd(nc0, cc[1]));
+    if constexpr (Dim == 3) cn = _mm512_add_pd(cn, _mm512_mul_pd(nc01, cc[2]));
+    const __m256i c = _mm512_cvttpd_epi32(cn);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(cell + p), c);
+    if (compare)
+      diff = _mm256_or_si256(diff, _mm256_xor_si256(c, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(old + p))));
+  }
+  A.d2 = std::max(A.d2, _mm512_reduce_max_pd(d2));
+  for (int d = 0; d < Dim; ++d) A.lo[d] = std::min(A.lo[d], _mm512_reduce_min_pd(xlo[d]));
+  if (!_mm256_testz_si256(diff, diff)) A.changed = 1;
+  return p;
+}
+#pragma GCC diagnostic pop
+
+// Whether integrate_octets runs: the CPU has AVX-512F, unless the environment sets
+// GRANARIA_EIGHT_LANES=0 (the two-lane forms then run; the same bits).
+inline bool eight_lanes() {
+  static const bool on = [] {
+    const char* v = std::getenv("GRANARIA_EIGHT_LANES");
+    return __builtin_cpu_supports("avx512f") && !(v && std::string_view(v) == "0");
+  }();
+  return on;
+}
+#endif
+
+// The widest form integrate_block runs here (quasi-2D after particles_mut: two lanes at most
+// for that step): 8, 2 or 1 particles at a time.
+inline int integration_lanes() {
+#if defined(GRANARIA_EIGHT_LANES)
+  if (eight_lanes()) return 8;
+#endif
+#if defined(__SSE2__)
+  return 2;
+#else
+  return 1;
+#endif
+}
+
+// The particles [b, e): the widest form that applies, then the two-lane form, then one at a time.
 template <int Dim>
 inline void integrate_block(const MotionFields& M, const MotionParams& P, const ScanGrid& G,
                             long b, long e, bool check_inert, IntegrateAcc& A) {
+#if defined(GRANARIA_EIGHT_LANES)
+  if ((Dim == 3 || !check_inert) && eight_lanes()) b = integrate_octets<Dim>(M, P, G, b, e, A);
+#endif
 #if defined(__SSE2__)
   // The pairs' forms leave at most the odd last particle.
   if constexpr (Dim == 2) {

@@ -10,6 +10,7 @@
 #include <map>
 
 #include "engine/errors.hpp"
+#include "engine/integrate.hpp"
 #include "engine/simulation.hpp"
 #include "io/config.hpp"
 #include "io/json.hpp"
@@ -137,7 +138,8 @@ int run_bench(const BenchOptions& opt) {
           .integer("particles", int64_t(s.particles)).num("particle_steps_per_s", med)
           .num("ns_per_particle_step", 1e9 / med).num("speedup", speedup).num("efficiency", eff)
           .num("ns_per_contact_forces", ns_contact)
-          .raw("phases", phase_times_json(p, 6)).str("state_digest", s.digest);
+          .raw("phases", phase_times_json(p, 6)).integer("integration_lanes", integration_lanes())
+          .str("state_digest", s.digest);
       json_rows += (json_rows.empty() ? "" : ",\n") + row.dump(4);
     }
   }

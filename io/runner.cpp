@@ -12,6 +12,7 @@
 #include <type_traits>
 
 #include "engine/errors.hpp"
+#include "engine/integrate.hpp"
 #include "engine/simulation.hpp"
 #include "io/checkpoint.hpp"
 #include "io/json.hpp"
@@ -139,8 +140,8 @@ RunOutcome drive(RunContext& ctx) {
   RunOutcome out;
   out.out_dir = ctx.dir;
   const auto& P = sim.particles();
-  log->info("{} particles, {}D, contact law {}, {} thread(s)", P.size(), rc.scene.dim,
-            sim.law_name(), ctx.threads);
+  log->info("{} particles, {}D, contact law {}, {} thread(s), integration {} particles at a time", P.size(),
+            rc.scene.dim, sim.law_name(), ctx.threads, integration_lanes());
   log->info("dt = {:.6g} s = {:.5f} x Rayleigh critical step {:.6g} s", rc.scene.dt,
             rc.dt_fraction, rc.rayleigh_dt);
   log->info("running from step {} to step {} ({:.6g} s simulated) into {}", sim.step(), total,
@@ -230,7 +231,7 @@ RunOutcome drive(RunContext& ctx) {
       .integer("pair_contacts", int64_t(sim.pair_contact_count()))
       .integer("wall_contacts", int64_t(sim.wall_contact_count()))
       .num("kinetic_energy_J", sim.kinetic_energy());
-  j.raw("phases", phase_times_json(sim.phase_times(), 4));
+  j.raw("phases", phase_times_json(sim.phase_times(), 4)).integer("integration_lanes", integration_lanes());
   j.integer("checkpoints_written", checkpoints.writes())
       .num("checkpoint_write_s", checkpoints.write_seconds());
   for (auto& r : ctx.recorders) r->on_finish(sim, j);

@@ -75,6 +75,26 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
   fs::remove_all(d);
 }
 
+// The eight-lane integration (AVX-512F, where the CPU has it) and the two-lane one give the
+// same state, in quasi-2D (quick) and in 3D with damping (hard3d); summary.json names the form.
+TEST(Cli, EightAndTwoLaneIntegrationGiveTheSameState) {
+  if (!__builtin_cpu_supports("avx512f")) GTEST_SKIP() << "this CPU has no AVX-512F: two lanes only";
+  const fs::path d = tmpdir("lanes");
+  const std::string hard3d = std::string(GRANARIA_SOURCE_DIR) + "/configs/hard3d.toml";
+  for (const auto& [cfg, steps] : {std::pair{quick, 2000}, std::pair{hard3d, 300}}) {
+    const std::string run = " run " + cfg + " --steps " + std::to_string(steps) + " --threads 2 --out ";
+    ASSERT_EQ(sh(bin + run + (d / "eight").string() + " --force"), 0);
+    ASSERT_EQ(sh("GRANARIA_EIGHT_LANES=0 " + bin + run + (d / "two").string() + " --force"), 0);
+    const std::string s8 = read(d / "eight" / "summary.json"), s2 = read(d / "two" / "summary.json");
+    SCOPED_TRACE(cfg);
+    EXPECT_EQ(json_number(s8, "integration_lanes"), 8.0);
+    EXPECT_EQ(json_number(s2, "integration_lanes"), 2.0);
+    EXPECT_EQ(json_string(s8, "state_digest").size(), 64u);
+    EXPECT_EQ(json_string(s8, "state_digest"), json_string(s2, "state_digest"));
+  }
+  fs::remove_all(d);
+}
+
 // granaria bench: one row per thread count, the same state at 1 and 2 threads, and phase
 // times (docs/cli.md) that are disjoint parts of the measured run: their sum cannot exceed its
 // wall time, and the untimed rest (thread start-up, the step's bookkeeping) is small.

@@ -7,6 +7,7 @@
 #include <cstring>
 #include <limits>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "engine/integrate.hpp"
@@ -78,24 +79,53 @@ ScanGrid grid(State& s, bool track, bool compare) {
   return G;
 }
 
-// The two-lane form (integrate_block) against the one-particle form, bit for bit: three
-// damping forms x the scan's track and compare flags x blocks [b, e) with even and odd ends.
+// The forms of engine/integrate.hpp, each on its own: it runs from b and returns the first
+// index it left, which the one-particle form then takes.
+enum class Form { TwoLanes, EightLanes, Block };
+template <int Dim>
+void run_form(Form form, const MotionFields& M, const MotionParams& P, const ScanGrid& G, long b, long e,
+              IntegrateAcc& A) {
+  if (form == Form::Block) return integrate_block<Dim>(M, P, G, b, e, false, A);
+#if defined(GRANARIA_EIGHT_LANES)
+  if (form == Form::EightLanes) b = integrate_octets<Dim>(M, P, G, b, e, A);
+#endif
+#if defined(__SSE2__)
+  if (form == Form::TwoLanes) b = Dim == 2 ? integrate_pairs_2d(M, P, G, b, e, A) : integrate_pairs_3d(M, P, G, b, e, A);
+#endif
+  for (long p = b; p < e; ++p) integrate_one<Dim>(M, P, G, p, false, A);
+}
+
+// Why a form cannot run here, or "" if it can.
+std::string form_missing(Form form) {
+#if !defined(__SSE2__)
+  if (form == Form::TwoLanes) return "no SSE2: the one-particle form is the only form";
+#endif
+#if defined(GRANARIA_EIGHT_LANES)
+  if (form == Form::EightLanes && !__builtin_cpu_supports("avx512f")) return "this CPU has no AVX-512F";
+#else
+  if (form == Form::EightLanes) return "not an x86-64 build with GCC's target attribute";
+#endif
+  return "";
+}
+
+// A form against the one-particle form, bit for bit: three damping forms x the scan's track
+// and compare flags x blocks [b, e) with ends at every remainder of the form's width.
 // make(n, seed): a state; grid_of(state, track, compare): its scan grid; same(a, c): its
 // velocities, spins, positions and cells equal.
 template <int Dim, class Make, class Grid, class Same>
-void expect_forms_agree(unsigned seed, Make make, Grid grid_of, Same same) {
+void expect_forms_agree(Form form, unsigned seed, Make make, Grid grid_of, Same same) {
   const long n = 259;
   const MotionParams forms[] = {{1.6446e-7, 0.0, false}, {1.6446e-7, 80.0, false}, {8.2228e-8, 2e-3, true}};
   int cases = 0;
   for (const MotionParams& P : forms)
     for (int flags = 0; flags < 4; ++flags)
       for (long b : {0L, 3L})
-        for (long e : {n, n - 1, 42L}) {
+        for (long e : {n, n - 1, n - 4, n - 7, 42L}) {
           auto a = make(n, seed + unsigned(flags)), c = a;
           const ScanGrid Ga = grid_of(a, flags & 1, flags & 2), Gc = grid_of(c, flags & 1, flags & 2);
           constexpr double inf = std::numeric_limits<double>::infinity();
           IntegrateAcc Aa{n, n, 0, 0.0, {inf, inf, inf}}, Ac = Aa;
-          integrate_block<Dim>(a.fields(), P, Ga, b, e, false, Aa);
+          run_form<Dim>(form, a.fields(), P, Ga, b, e, Aa);
           for (long p = b; p < e; ++p) integrate_one<Dim>(c.fields(), P, Gc, p, false, Ac);
           SCOPED_TRACE(::testing::Message() << "beta " << P.beta << " absolute " << P.absolute
                                             << " flags " << flags << " block [" << b << ", " << e << ")");
@@ -107,22 +137,32 @@ void expect_forms_agree(unsigned seed, Make make, Grid grid_of, Same same) {
           for (int d = 0; d < Dim; ++d) EXPECT_EQ(Aa.lo[d], Ac.lo[d]) << d;
           ++cases;
         }
-  EXPECT_EQ(cases, 3 * 4 * 2 * 3);
+  EXPECT_EQ(cases, 3 * 4 * 2 * 5);
+}
+
+bool same_state(const State& a, const State& c) {
+  return same_bits(a.vx, c.vx) && same_bits(a.vy, c.vy) && same_bits(a.wz, c.wz) && same_bits(a.x, c.x) &&
+         same_bits(a.y, c.y) && a.cell == c.cell;
 }
 
 TEST(Integrate, TwoLaneFormMatchesTheScalarFormBitForBit) {
-#if !defined(__SSE2__)
-  GTEST_SKIP() << "no SSE2: the one-particle form is the only form";
-#endif
-  expect_forms_agree<2>(7u, make_state, grid, [](const State& a, const State& c) {
-    return same_bits(a.vx, c.vx) && same_bits(a.vy, c.vy) && same_bits(a.wz, c.wz) && same_bits(a.x, c.x) &&
-           same_bits(a.y, c.y) && a.cell == c.cell;
-  });
+  if (const std::string why = form_missing(Form::TwoLanes); !why.empty()) GTEST_SKIP() << why;
+  expect_forms_agree<2>(Form::TwoLanes, 7u, make_state, grid, same_state);
 }
 
-// changed: 0 when every cell is as before, 1 when a single one differs, in either lane (an
-// even or an odd store index) and in the tail.
-TEST(Integrate, TwoLaneFormNotesASingleChangedCell) {
+TEST(Integrate, EightLaneFormMatchesTheScalarFormBitForBit) {
+  if (const std::string why = form_missing(Form::EightLanes); !why.empty()) GTEST_SKIP() << why;
+  expect_forms_agree<2>(Form::EightLanes, 7u, make_state, grid, same_state);
+}
+
+// What the engine runs (the widest form, then the narrower ones).
+TEST(Integrate, DispatchedFormMatchesTheScalarFormBitForBit) {
+  expect_forms_agree<2>(Form::Block, 7u, make_state, grid, same_state);
+}
+
+// changed: 0 when every cell is as before, 1 when a single one differs, in any lane of the
+// two- and eight-lane forms and in the tail.
+TEST(Integrate, EveryFormNotesASingleChangedCell) {
   const long n = 65;
   State base = make_state(n, 5u);
   base.x[10] = 0.1, base.fy[20] = 0, base.tz[31] = 0;  // all inside, all finite
@@ -134,18 +174,24 @@ TEST(Integrate, TwoLaneFormNotesASingleChangedCell) {
     IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
     for (long p = 0; p < n; ++p) integrate_one<2>(ref.fields(), P, G, p, false, A);
   }
-  for (long flip : {-1L, 40L, 41L, 63L, 64L}) {
-    State s = base;
-    s.old = ref.cell;
-    if (flip >= 0) s.old[size_t(flip)] += 1;
-    const ScanGrid G = grid(s, false, true);
-    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
-    integrate_block<2>(s.fields(), P, G, 0, n, false, A);
-    EXPECT_EQ(A.changed, flip >= 0 ? 1 : 0) << "flipped " << flip;
-    EXPECT_EQ(s.cell, ref.cell);
-    EXPECT_EQ(A.bad, n);
-    EXPECT_EQ(A.sbad, n);
+  int forms = 0;
+  for (Form form : {Form::TwoLanes, Form::EightLanes, Form::Block}) {
+    if (!form_missing(form).empty()) continue;
+    ++forms;
+    for (long flip : {-1L, 40L, 41L, 44L, 47L, 63L, 64L}) {
+      State s = base;
+      s.old = ref.cell;
+      if (flip >= 0) s.old[size_t(flip)] += 1;
+      const ScanGrid G = grid(s, false, true);
+      IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+      run_form<2>(form, s.fields(), P, G, 0, n, A);
+      EXPECT_EQ(A.changed, flip >= 0 ? 1 : 0) << "form " << int(form) << ", flipped " << flip;
+      EXPECT_EQ(s.cell, ref.cell);
+      EXPECT_EQ(A.bad, n);
+      EXPECT_EQ(A.sbad, n);
+    }
   }
+  EXPECT_GE(forms, 1);
 }
 
 // The edge cases the comparison relies on, against the definitions: the first non-finite
@@ -240,10 +286,17 @@ ScanGrid grid3(State3& s, bool track, bool compare) {
 }
 
 TEST(Integrate, TwoLane3DFormMatchesTheScalarFormBitForBit) {
-#if !defined(__SSE2__)
-  GTEST_SKIP() << "no SSE2: the one-particle form is the only form";
-#endif
-  expect_forms_agree<3>(11u, make_state3, grid3, [](const State3& a, const State3& c) { return a.same(c); });
+  if (const std::string why = form_missing(Form::TwoLanes); !why.empty()) GTEST_SKIP() << why;
+  expect_forms_agree<3>(Form::TwoLanes, 11u, make_state3, grid3, [](const State3& a, const State3& c) { return a.same(c); });
+}
+
+TEST(Integrate, EightLane3DFormMatchesTheScalarFormBitForBit) {
+  if (const std::string why = form_missing(Form::EightLanes); !why.empty()) GTEST_SKIP() << why;
+  expect_forms_agree<3>(Form::EightLanes, 11u, make_state3, grid3, [](const State3& a, const State3& c) { return a.same(c); });
+}
+
+TEST(Integrate, Dispatched3DFormMatchesTheScalarFormAndFindsTheEdgeCases) {
+  expect_forms_agree<3>(Form::Block, 11u, make_state3, grid3, [](const State3& a, const State3& c) { return a.same(c); });
   // What the comparison relies on: the cases are there (against the definitions).
   State3 s = make_state3(64, 3u);
   const ScanGrid G = grid3(s, true, true);
