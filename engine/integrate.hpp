@@ -389,11 +389,15 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
     const __m512d mag = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(sum), abs_mask));
     const unsigned fin = _mm512_cmp_pd_mask(mag, inf, _CMP_LT_OQ);
     if (fin != 0xffu) A.bad = std::min(A.bad, p + __builtin_ctz(~fin & 0xffu));
-    if (track) {  // max(s2, acc) keeps acc for a NaN s2, as std::max(acc, s2)
-      const __m256i r = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(row_of + p));
+    // max(s2, acc) keeps acc for a NaN s2, as std::max(acc, s2). The rows' x0 by eight loads:
+    // vgatherdpd cost more (HARD's first 30,000 steps, 1 thread: 0.28 against 0.22 of M&D's time).
+    if (track) {
+      const uint32_t* r = row_of + p;
       __m512d s2 = _mm512_setzero_pd();
       for (int d = 0; d < Dim; ++d) {
-        const __m512d dx = _mm512_sub_pd(xx[d], _mm512_i32gather_pd(r, x0[d], 8));
+        const double* a = x0[d];
+        const __m512d at = _mm512_set_pd(a[r[7]], a[r[6]], a[r[5]], a[r[4]], a[r[3]], a[r[2]], a[r[1]], a[r[0]]);
+        const __m512d dx = _mm512_sub_pd(xx[d], at);
         s2 = d == 0 ? _mm512_mul_pd(dx, dx) : _mm512_add_pd(s2, _mm512_mul_pd(dx, dx));
       }
       d2 = _mm512_max_pd(s2, d2);
