@@ -7,14 +7,13 @@
 // Three forms: one particle at a time, two at a time (SSE2) and eight at a time (AVX-512F,
 // where the CPU has it), one per lane. Each lane does the scalar form's IEEE operations in its
 // order (no -ffast-math, no FMA contraction: -ffp-contract=off in CMakeLists.txt), so all give
-// the same bits (test_integrate.cpp). NaN payloads and signs are not part of that promise: a NaN stops the
-// run (the guards name the particle).
+// the same bits (test_integrate.cpp). NaN payloads and signs are not part of that promise: a
+// NaN stops the run (the guards name the particle).
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <limits>
-
 #include <cstdlib>
+#include <limits>
 #include <string_view>
 
 #if defined(__SSE2__)
@@ -320,7 +319,7 @@ inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, con
 
 #if defined(__x86_64__) && defined(__GNUC__)
 #define GRANARIA_EIGHT_LANES 1
-// The forms above with eight particles a time in AVX-512 lanes (chosen at run time,
+// The forms above with eight particles at a time in AVX-512 lanes (chosen at run time,
 // eight_lanes()): the same IEEE operations per lane in the same order, so the same bits. The
 // integration is bound by its divisions (3D with damping: twelve a particle), and a 512-bit
 // divide takes as long as a 128-bit one on this machine kind (docs/performance.md, session
@@ -440,8 +439,8 @@ inline bool eight_lanes() {
 }
 #endif
 
-// The widest form integrate_block runs here (quasi-2D after particles_mut: two lanes at most
-// for that step): 8, 2 or 1 particles at a time.
+// The widest form integrate_block runs on this machine: 8, 2 or 1 particles at a time
+// (quasi-2D on the step after particles_mut: one at a time, which checks the inert fields).
 inline int integration_lanes() {
 #if defined(GRANARIA_EIGHT_LANES)
   if (eight_lanes()) return 8;

@@ -78,7 +78,11 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
 // The eight-lane integration (AVX-512F, where the CPU has it) and the two-lane one give the
 // same state, in quasi-2D (quick) and in 3D with damping (hard3d); summary.json names the form.
 TEST(Cli, EightAndTwoLaneIntegrationGiveTheSameState) {
+#if defined(__x86_64__) && defined(__GNUC__)
   if (!__builtin_cpu_supports("avx512f")) GTEST_SKIP() << "this CPU has no AVX-512F: two lanes only";
+#else
+  GTEST_SKIP() << "not an x86-64 GCC build: no eight-lane form";
+#endif
   const fs::path d = tmpdir("lanes");
   const std::string hard3d = std::string(GRANARIA_SOURCE_DIR) + "/configs/hard3d.toml";
   for (const auto& [cfg, steps] : {std::pair{quick, 2000}, std::pair{hard3d, 300}}) {
