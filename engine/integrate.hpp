@@ -428,12 +428,14 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
 }
 #pragma GCC diagnostic pop
 
-// Whether integrate_octets runs: the CPU has AVX-512F, unless the environment sets
-// GRANARIA_EIGHT_LANES=0 (the two-lane forms then run; the same bits).
+// Whether the eight-lane forms run (integrate_octets, and range_octets in range_test.hpp):
+// the CPU has AVX-512F and VL and BMI2, unless the environment sets GRANARIA_EIGHT_LANES=0
+// (the narrower forms then run; the same bits).
 inline bool eight_lanes() {
   static const bool on = [] {
     const char* v = std::getenv("GRANARIA_EIGHT_LANES");
-    return __builtin_cpu_supports("avx512f") && !(v && std::string_view(v) == "0");
+    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
+           __builtin_cpu_supports("bmi2") && !(v && std::string_view(v) == "0");
   }();
   return on;
 }

@@ -36,6 +36,7 @@
 #include "engine/chunk_queue.hpp"
 #include "engine/history_map.hpp"
 #include "engine/integrate.hpp"
+#include "engine/range_test.hpp"
 #include "engine/simulation.hpp"
 #include "engine/team.hpp"
 #include "physics/contact_law.hpp"
@@ -1019,7 +1020,12 @@ class SimulationT final : public Simulation {
     uint32_t* __restrict Blk = S.blk.data();
     const bool far = Dim == 3 && st_.size() >= spec_.far_prefetch_particles;
     const uint32_t nlast = uint32_t(st_.size() - 1);
-    // Range stage of a block [kb, ke): its slots in range into sel, their d2 into D2.
+    // Range stage of a block [kb, ke): its slots in range into sel, their d2 into D2 (eight
+    // slots at a time where the CPU has AVX-512, engine/range_test.hpp; the same slots and d2).
+#if defined(GRANARIA_EIGHT_LANES)
+    const bool octets = eight_lanes();
+    static_assert(sizeof(SlotForce) == (Dim == 2 ? 3 : 6) * sizeof(double));
+#endif
     auto range_stage = [&](long kb, uint32_t* __restrict sel, double* __restrict D2) {
       const long ke = std::min(m, kb + kBlock);
       int cnt = 0;
@@ -1035,7 +1041,12 @@ class SimulationT final : public Simulation {
           const bool dead = (i == kDead) | (j == kDead);
           Ci[s] = dead ? 0 : i, Cj[s] = dead ? 0 : j;
         }
-      for (long s = kb; s < ke; ++s) {
+      long s = kb;
+#if defined(GRANARIA_EIGHT_LANES)
+      if (octets)
+        s = range_octets<Dim>(s, ke, Ci, Cj, X, Y, Z, Rad, range, Live, reinterpret_cast<double*>(Fc), sel, D2, cnt);
+#endif
+      for (; s < ke; ++s) {
         const uint32_t i = Ci[s], j = Cj[s];
         const double dx = X[j] - X[i], dy = Y[j] - Y[i];
         double d2 = dx * dx + dy * dy;
@@ -1088,8 +1099,8 @@ class SimulationT final : public Simulation {
     // Prefetching pays only where the slots outgrow the caches; below, its instructions cost
     // 2% (HARD and ADHE at 1 thread).
     const bool ahead = size_t(m) * (2 * sizeof(History) + sizeof(SlotForce)) > kPrefetchBytes;
-    uint32_t sels[2][kBlock];
-    double D2s[2][kBlock];
+    uint32_t sels[2][kBlock + 8];  // + 8: range_octets stores eight entries at a time
+    double D2s[2][kBlock + 8];
     int cnts[2] = {0, 0};
     // Chunks from pair_queue_ (split_work). The next block's range stage runs ahead,
     // also across chunks: a chunk's last block claims the next chunk first.

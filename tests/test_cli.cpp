@@ -75,11 +75,13 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
   fs::remove_all(d);
 }
 
-// The eight-lane integration (AVX-512F, where the CPU has it) and the two-lane one give the
-// same state, in quasi-2D (quick) and in 3D with damping (hard3d); summary.json names the form.
+// The eight-lane forms (the integration and the pair loop's range test, where the CPU has
+// AVX-512) and the narrower ones give the same state, in quasi-2D (quick) and in 3D with
+// damping (hard3d); summary.json names the integration's form.
 TEST(Cli, EightAndTwoLaneIntegrationGiveTheSameState) {
 #if defined(__x86_64__) && defined(__GNUC__)
-  if (!__builtin_cpu_supports("avx512f")) GTEST_SKIP() << "this CPU has no AVX-512F: two lanes only";
+  if (!__builtin_cpu_supports("avx512f") || !__builtin_cpu_supports("avx512vl") || !__builtin_cpu_supports("bmi2"))
+    GTEST_SKIP() << "this CPU has no AVX-512F/VL or BMI2: no eight-lane forms";
 #else
   GTEST_SKIP() << "not an x86-64 GCC build: no eight-lane form";
 #endif
