@@ -22,8 +22,8 @@ __attribute__((target("avx512f"), always_inline)) inline __m512d octet_at(const 
 
 // Slots [s, e) eight at a time: live[s] = in range; the slots in range appended to sel (their
 // d2 to d2s) from cnt on, in ascending order; in quasi-2D each slot's fc (3 doubles a slot
-// from fc; unused in 3D) set to +0. sel and d2s need room for 8 entries past the last one kept. Returns the first
-// slot left for the scalar loop; cnt is advanced.
+// from fc; unused in 3D) set to +0. sel and d2s need room for 8 entries past the last one
+// kept. Returns the first slot left for the scalar loop; cnt is advanced.
 template <int Dim>
 __attribute__((target("avx512f,avx512vl,bmi2"))) long range_octets(
     long s, long e, const uint32_t* __restrict ci, const uint32_t* __restrict cj, const double* __restrict x,
@@ -37,7 +37,8 @@ __attribute__((target("avx512f,avx512vl,bmi2"))) long range_octets(
     const __m256i vj = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(cj + s));
     const uint32_t* I = ci + s;
     const uint32_t* J = cj + s;
-    const __m512d dx = _mm512_sub_pd(octet_at(x, J), octet_at(x, I)), dy = _mm512_sub_pd(octet_at(y, J), octet_at(y, I));
+    const __m512d dx = _mm512_sub_pd(octet_at(x, J), octet_at(x, I));
+    const __m512d dy = _mm512_sub_pd(octet_at(y, J), octet_at(y, I));
     __m512d d2 = _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy));
     if constexpr (Dim == 3) {
       const __m512d dz = _mm512_sub_pd(octet_at(z, J), octet_at(z, I));
