@@ -428,14 +428,18 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
 }
 #pragma GCC diagnostic pop
 
-// Whether the eight-lane forms run (integrate_octets, and range_octets in range_test.hpp):
-// the CPU has AVX-512F and VL and BMI2, unless the environment sets GRANARIA_EIGHT_LANES=0
-// (the narrower forms then run; the same bits).
+// Whether this CPU can run the eight-lane forms (integrate_octets, and range_octets in
+// range_test.hpp): AVX-512F and VL, and BMI2.
+inline bool cpu_has_eight_lanes() {
+  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("bmi2");
+}
+
+// Whether they run: the CPU can, unless the environment sets GRANARIA_EIGHT_LANES=0 (the
+// narrower forms then run; the same bits).
 inline bool eight_lanes() {
   static const bool on = [] {
     const char* v = std::getenv("GRANARIA_EIGHT_LANES");
-    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
-           __builtin_cpu_supports("bmi2") && !(v && std::string_view(v) == "0");
+    return cpu_has_eight_lanes() && !(v && std::string_view(v) == "0");
   }();
   return on;
 }

@@ -13,6 +13,8 @@
 #include <string>
 #include <vector>
 
+#include "engine/integrate.hpp"  // cpu_has_eight_lanes
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -79,9 +81,8 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
 // AVX-512) and the narrower ones give the same state, in quasi-2D (quick) and in 3D with
 // damping (hard3d); summary.json names the integration's form.
 TEST(Cli, EightAndTwoLaneIntegrationGiveTheSameState) {
-#if defined(__x86_64__) && defined(__GNUC__)
-  if (!__builtin_cpu_supports("avx512f") || !__builtin_cpu_supports("avx512vl") || !__builtin_cpu_supports("bmi2"))
-    GTEST_SKIP() << "this CPU has no AVX-512F/VL or BMI2: no eight-lane forms";
+#if defined(GRANARIA_EIGHT_LANES)
+  if (!granaria::cpu_has_eight_lanes()) GTEST_SKIP() << "this CPU has no AVX-512F/VL or BMI2: no eight-lane forms";
 #else
   GTEST_SKIP() << "not an x86-64 GCC build: no eight-lane form";
 #endif

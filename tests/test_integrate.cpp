@@ -101,7 +101,7 @@ std::string form_missing(Form form) {
   if (form == Form::TwoLanes) return "no SSE2: the one-particle form is the only form";
 #endif
 #if defined(GRANARIA_EIGHT_LANES)
-  if (form == Form::EightLanes && !__builtin_cpu_supports("avx512f")) return "this CPU has no AVX-512F";
+  if (form == Form::EightLanes && !cpu_has_eight_lanes()) return "this CPU has no AVX-512F/VL or BMI2";
 #else
   if (form == Form::EightLanes) return "not an x86-64 build with GCC's target attribute";
 #endif

@@ -73,8 +73,7 @@ int scalar_range(long b, long e, const Pairs& P, double range, std::vector<uint8
 template <int Dim>
 void expect_range_forms_agree(unsigned seed) {
 #if defined(GRANARIA_EIGHT_LANES)
-  if (!__builtin_cpu_supports("avx512f") || !__builtin_cpu_supports("avx512vl") || !__builtin_cpu_supports("bmi2"))
-    GTEST_SKIP() << "this CPU has no AVX-512F/VL or BMI2";
+  if (!cpu_has_eight_lanes()) GTEST_SKIP() << "this CPU has no AVX-512F/VL or BMI2";
   const long n = 40, m = 203;
   const double range = 1e-4;
   const Pairs P = make_pairs(Dim, n, m, seed);
