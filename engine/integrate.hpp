@@ -16,6 +16,8 @@
 #include <limits>
 #include <string_view>
 
+#include "physics/lanes.hpp"  // GRANARIA_EIGHT_LANES, eight_lanes()
+
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -317,8 +319,7 @@ inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, con
 }
 #endif
 
-#if defined(__x86_64__) && defined(__GNUC__)
-#define GRANARIA_EIGHT_LANES 1
+#if defined(GRANARIA_EIGHT_LANES)
 // The forms above with eight particles at a time in AVX-512 lanes (chosen at run time,
 // eight_lanes()): the same IEEE operations per lane in the same order, so the same bits. The
 // integration is bound by its divisions (3D with damping: twelve a particle), and a 512-bit
@@ -428,21 +429,6 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
 }
 #pragma GCC diagnostic pop
 
-// Whether this CPU can run the eight-lane forms (integrate_octets, and range_octets in
-// range_test.hpp): AVX-512F and VL, and BMI2.
-inline bool cpu_has_eight_lanes() {
-  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("bmi2");
-}
-
-// Whether they run: the CPU can, unless the environment sets GRANARIA_EIGHT_LANES=0 (the
-// narrower forms then run; the same bits).
-inline bool eight_lanes() {
-  static const bool on = [] {
-    const char* v = std::getenv("GRANARIA_EIGHT_LANES");
-    return cpu_has_eight_lanes() && !(v && std::string_view(v) == "0");
-  }();
-  return on;
-}
 #endif
 
 // The widest form integrate_block runs on this machine: 8, 2 or 1 particles at a time

@@ -21,6 +21,7 @@
 #if defined(__SSE2_MATH__)
 #include <emmintrin.h>
 #endif
+#include "physics/lanes.hpp"  // GRANARIA_EIGHT_LANES, eight_lanes()
 
 #include "physics/contact_geometry.hpp"
 #include "physics/material.hpp"
@@ -119,15 +120,23 @@ struct JkrNormal {
     }
     return x;
   }
-  // newton_loop for n solves, two per SSE2 register: step k of all, then step k + 1, for
-  // kSideSteps steps, the stops as masks; solves still going finish in newton_loop. The same
-  // operations per lane (no FMA: -ffp-contract=off), so the same bits and counts. A stopped
-  // lane still divides (it may raise the divide-by-zero flag; nothing traps). it: per solve,
-  // the steps that did not stop it (may be null).
+  // newton_loop for n solves side by side: step k of all, then step k + 1, for kSideSteps
+  // steps, the stops as masks; solves still going finish in newton_loop. The same operations
+  // per lane (no FMA: -ffp-contract=off), so the same bits and counts. A stopped lane still
+  // divides (it may raise the divide-by-zero flag; nothing traps). it: per solve, the steps
+  // that did not stop it (may be null). Eight per AVX-512 register where the CPU has it
+  // (newton_octets), else two per SSE2 register (newton_pairs).
   static constexpr int kSideSteps = 4;
   static_assert(kSideSteps < kMaxSteps);
   static void newton_side_by_side(const double* __restrict C, const double* __restrict q,
                                   double* __restrict x, int n, int* __restrict it = nullptr) {
+#if defined(GRANARIA_EIGHT_LANES)
+    if (eight_lanes()) return newton_octets(C, q, x, n, it);
+#endif
+    newton_pairs(C, q, x, n, it);
+  }
+  static void newton_pairs(const double* __restrict C, const double* __restrict q, double* __restrict x,
+                           int n, int* __restrict it = nullptr) {
     int v = 0;
 #if defined(__SSE2_MATH__)  // and so scalar doubles in SSE2 too, not x87
     const __m128d four = _mm_set1_pd(4.0), six = _mm_set1_pd(6.0), zero = _mm_setzero_pd();
@@ -183,6 +192,72 @@ struct JkrNormal {
       if (it) it[v] = s;
     }
   }
+
+#if defined(GRANARIA_EIGHT_LANES)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"  // GCC bug 105593, as in engine/integrate.hpp
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+  // newton_pairs' steps eight solves to a register (AVX-512F: the CPU must have it), up to
+  // kOctets registers side by side; the last register's missing lanes are masked off (never
+  // live). A 512-bit divide takes as long as a 128-bit one on this machine kind
+  // (docs/performance.md, session 22).
+  static constexpr int kOctets = 4;
+  __attribute__((target("avx512f"))) static void newton_octets(const double* __restrict C,
+                                                               const double* __restrict q, double* __restrict x,
+                                                               int n, int* __restrict it = nullptr) {
+    const __m512d four = _mm512_set1_pd(4.0), six = _mm512_set1_pd(6.0), zero = _mm512_setzero_pd();
+    const __m512d tiny = _mm512_set1_pd(0x1p-54);
+    const __m512i one = _mm512_set1_epi64(1);
+    for (int v = 0; v < n;) {
+      const int no = std::min(kOctets, (n - v + 7) / 8);
+      __m512d xv[kOctets], cv[kOctets], qv[kOctets];
+      __mmask8 live[kOctets], in[kOctets];
+      __m512i steps[kOctets];
+      for (int u = 0; u < no; ++u) {
+        const int b = v + 8 * u, left = n - b;
+        in[u] = left >= 8 ? __mmask8(0xff) : __mmask8((1u << left) - 1u);
+        xv[u] = _mm512_maskz_loadu_pd(in[u], x + b), cv[u] = _mm512_maskz_loadu_pd(in[u], C + b);
+        qv[u] = _mm512_maskz_loadu_pd(in[u], q + b);
+        live[u] = in[u], steps[u] = _mm512_setzero_si512();
+      }
+      for (int k = 0; k < kSideSteps; ++k) {
+        __mmask8 any = 0;
+        for (int u = 0; u < no; ++u) {
+          const __m512d x3 = _mm512_mul_pd(_mm512_mul_pd(xv[u], xv[u]), xv[u]);
+          const __m512d fp = _mm512_sub_pd(_mm512_mul_pd(four, x3), cv[u]);
+          const __m512d f = _mm512_sub_pd(_mm512_sub_pd(_mm512_mul_pd(x3, xv[u]), _mm512_mul_pd(cv[u], xv[u])), qv[u]);
+          const __m512d d = _mm512_div_pd(f, fp);  // not used where fp <= 0
+          const __m512d xn = _mm512_sub_pd(xv[u], d);
+          __mmask8 rightward = _mm512_cmp_pd_mask(xn, xv[u], _CMP_NLT_UQ);  // !(xn < x)
+          if (k == 0) rightward &= _mm512_cmp_pd_mask(f, zero, _CMP_GE_OQ);
+          const __mmask8 take = __mmask8(~rightward & live[u] & _mm512_cmp_pd_mask(fp, zero, _CMP_GT_OQ));
+          xv[u] = _mm512_mask_mov_pd(xv[u], take, xn);
+          const __mmask8 conv =
+              _mm512_cmp_pd_mask(_mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(six, xn), d), d), _mm512_mul_pd(tiny, fp),
+                                 _CMP_LT_OQ);
+          live[u] = __mmask8(take & ~conv);
+          steps[u] = _mm512_mask_add_epi64(steps[u], live[u], steps[u], one);
+          any |= live[u];
+        }
+        if (any == 0) break;
+      }
+      for (int u = 0; u < no; ++u) {
+        const int b = v + 8 * u;
+        _mm512_mask_storeu_pd(x + b, in[u], xv[u]);
+        alignas(64) int64_t st[8];
+        _mm512_store_epi64(st, steps[u]);
+        for (int l = 0; l < 8; ++l) {
+          if (!((in[u] >> l) & 1)) break;
+          int s = int(st[l]);
+          if ((live[u] >> l) & 1) x[b + l] = newton_loop(C[b + l], q[b + l], x[b + l], s);
+          if (it) it[b + l] = s;
+        }
+      }
+      v += 8 * no;
+    }
+  }
+#pragma GCC diagnostic pop
+#endif
 
   // compute() in two parts around the solve, so that the engine can solve a block of
   // contacts side by side: begin() returns true when a solve is needed (s: its C, q and

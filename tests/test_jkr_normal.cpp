@@ -146,14 +146,17 @@ TEST(Jkr, NewtonStopsNearSeparationWithinTheRootsConditioning) {
   EXPECT_LE(worst_err, 1.0);
 }
 
-// The engine solves a block's contacts side by side (newton_side_by_side: SSE2 lanes and
-// masks); each solve must take the plain loop's steps, so give its bits and step count.
-// Cases: warm starts 1e-12 to 0.3 off the root (1 to 9 steps: past kSideSteps), starts left
-// of the root (the first step moves right), cold starts, warm and cold starts near
+// The engine solves a block's contacts side by side (newton_side_by_side: AVX-512 or SSE2
+// lanes and masks); each solve must take the plain loop's steps, so give its bits and step
+// count. Cases: warm starts 1e-12 to 0.3 off the root (1 to 9 steps: past kSideSteps), starts
+// left of the root (the first step moves right), cold starts, warm and cold starts near
 // separation (the loop stops on a rightward step), starts at and just right of x_f (f' <= 0
-// and f' > 0 by an ulp), non-finite inputs and x = 0; blocks of 0 to 37 (odd sizes leave a
-// lone solve to the scalar loop).
-TEST(Jkr, SideBySideSolvesTakeThePlainLoopsSteps) {
+// and f' > 0 by an ulp), non-finite inputs and x = 0; blocks of 0 to 37 (odd sizes leave the
+// pairs a lone solve for the scalar loop, sizes not a multiple of 8 mask the octets' last
+// register).
+using SolveForm = void (*)(const double*, const double*, double*, int, int*);
+// lanes: 2 for the pairs (an odd block's last solve is not in a lane), else 1.
+static void expect_plain_loop_steps(SolveForm form, int lanes) {
   Rig r;
   std::vector<double> C, q, x0;
   auto add_cq = [&](double c, double qq, double x) { C.push_back(c), q.push_back(qq), x0.push_back(x); };
@@ -198,20 +201,34 @@ TEST(Jkr, SideBySideSolvesTakeThePlainLoopsSteps) {
     for (size_t b = 0; b + size_t(n) <= C.size(); b += size_t(n) + 1) {
       std::vector<double> x(x0.begin() + long(b), x0.begin() + long(b) + n);
       std::vector<int> it(size_t(n), -1);
-      JkrNormal::newton_side_by_side(C.data() + b, q.data() + b, x.data(), n, it.data());
+      form(C.data() + b, q.data() + b, x.data(), n, it.data());
       for (int v = 0; v < n; ++v) {
         const size_t w = b + size_t(v);
         int s = 0;
         const double want = JkrNormal::newton_loop(C[w], q[w], x0[w], s);
         ASSERT_EQ(std::memcmp(&x[size_t(v)], &want, sizeof want), 0) << "solve " << w << " of a block of " << n;
         ASSERT_EQ(it[size_t(v)], s) << "solve " << w;
-        if (v < n - n % 2) most_in_lanes = std::max(most_in_lanes, s);  // a lane, not the lone tail
+        if (lanes != 2 || v < n - n % 2) most_in_lanes = std::max(most_in_lanes, s);  // not the lone tail
         if (x0[w] == xf && q[w] == r.alpha_f * r.Rstar) x_f_steps = s;
       }
     }
   }
-  EXPECT_EQ(x_f_steps, 0);                             // f'(x_f) <= 0: no step
-  EXPECT_GT(most_in_lanes, JkrNormal::kSideSteps);     // lanes went on in the plain loop
+  EXPECT_EQ(x_f_steps, 0);                          // f'(x_f) <= 0: no step
+  EXPECT_GT(most_in_lanes, JkrNormal::kSideSteps);  // lanes went on in the plain loop
+}
+
+TEST(Jkr, SideBySideSolvesTakeThePlainLoopsSteps) {
+  expect_plain_loop_steps(&JkrNormal::newton_pairs, 2);
+  expect_plain_loop_steps(&JkrNormal::newton_side_by_side, 1);  // what the engine calls
+}
+
+TEST(Jkr, EightLaneSolvesTakeThePlainLoopsSteps) {
+#if defined(GRANARIA_EIGHT_LANES)
+  if (!cpu_has_eight_lanes()) GTEST_SKIP() << "no AVX-512F/VL and BMI2 on this CPU: no octet form to compare";
+  expect_plain_loop_steps(&JkrNormal::newton_octets, 8);
+#else
+  GTEST_SKIP() << "not x86-64 GCC: no octet form to compare";
+#endif
 }
 
 // The engine's route (ContactLaw::normal_begin, the block's solves side by side,
