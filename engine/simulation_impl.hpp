@@ -30,6 +30,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "engine/errors.hpp"
@@ -1196,11 +1197,9 @@ class SimulationT final : public Simulation {
       double prep[kBlock];
       if constexpr (Law::prepares)
         for (int u = 0; u < cnt; ++u) prep[u] = Law::prepare_stage(pp_params_[mat[u]], G[u].g, NR[u].r, S.hist[sel[u]]);
-      for (int u = 0; u < cnt; ++u) {
+      auto store = [&](int u, const physics::ContactForce& r) __attribute__((always_inline)) {
         const uint32_t s = sel[u];
         const physics::ContactGeom& g = G[u].g;
-        const physics::ContactForce r =
-            Law::tangential_stage(pp_params_[mat[u]], g, NR[u].r, Law::prepares ? prep[u] : 0.0, S.hist[s]);
         active += r.active;
         Touch[Ri[s]] = 1, Touch[Rj[s]] = 1;
         if constexpr (Dim == 2) {  // the gather reads in-plane forces and z torques only
@@ -1210,7 +1209,51 @@ class SimulationT final : public Simulation {
           const Vec3 cvec = g.n.cross(r.tang);
           for (int e = 0; e < 3; ++e) Fc[s].f[e] = r.force[e], Fc[s].c[e] = cvec[e];
         }
-      }
+      };
+      auto tangential = [&](int u) __attribute__((always_inline)) {
+        return Law::tangential_stage(pp_params_[mat[u]], G[u].g, NR[u].r, Law::prepares ? prep[u] : 0.0,
+                                     S.hist[sel[u]]);
+      };
+#if defined(GRANARIA_EIGHT_LANES)
+      // Quasi-2D M&D: eight contacts at a time on its common path (md_planar_octet), the
+      // others one at a time; the same bits.
+      if constexpr (Dim == 2 && std::is_same_v<typename Law::Tangential, physics::MindlinDeresiewicz>)
+        if (octets) {
+          for (int u0 = 0; u0 < cnt; u0 += 8) {
+            const int nl = std::min(8, cnt - u0);
+            physics::MdOctet o;
+            unsigned lanes = 0;
+            for (int l = 0; l < 8; ++l) {
+              if (l >= nl) {
+                physics::md_octet_empty(o, l);
+                continue;
+              }
+              const int u = u0 + l;
+              const physics::NormalResult& nr = NR[u].r;
+              const physics::ContactGeom& g = G[u].g;
+              const auto& tp = pp_params_[mat[u]].tangential;
+              lanes |= unsigned(nr.active) << l;
+              physics::md_octet_set(o, l, tp.Gstar, tp.mu, nr.N, nr.dN, nr.a, g.n, g.vt[0] * g.dt, g.vt[1] * g.dt,
+                                    S.hist[sel[u]].tangential.md);
+            }
+            const unsigned done = physics::md_planar_octet(o, lanes);
+            for (int l = 0; l < nl; ++l) {
+              const int u = u0 + l;
+              if (!((done >> l) & 1)) {
+                store(u, tangential(u));
+                continue;
+              }
+              physics::ContactForce r;
+              r.active = true, r.tang = physics::md_octet_take(o, l, S.hist[sel[u]].tangential.md);
+              r.force = r.tang - NR[u].r.N * G[u].g.n;
+              store(u, r);
+            }
+          }
+          c = nc, kb = nkb, kend = nkend;
+          continue;
+        }
+#endif
+      for (int u = 0; u < cnt; ++u) store(u, tangential(u));
       c = nc, kb = nkb, kend = nkend;
     }
   }

@@ -40,6 +40,7 @@
 
 #include "physics/contact_geometry.hpp"
 #include "physics/fast_math.hpp"
+#include "physics/lanes.hpp"  // GRANARIA_EIGHT_LANES
 #include "physics/material.hpp"
 
 namespace granaria::physics {
@@ -300,6 +301,137 @@ inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double 
   h.dd_prev = dd * es;
   return h.T;
 }
+
+#if defined(GRANARIA_EIGHT_LANES)
+// md_step_planar for eight contacts at once (AVX-512F, where the CPU has it), on the path most
+// steps of a lasting contact take: loaded (L > 0, a > 0), its axis set, L0 > 0, last step's
+// radius consistent with the slip limits (no cube root), not a guard step, the branch kept,
+// theta carried. The same IEEE operations per lane in md_step_planar's order (no FMA), so the
+// same bits; a lane off that path is left to md_step_planar (the returned mask says which
+// lanes were done). In: the contacts' arguments and histories, by lane; out: the histories'
+// new fields and T, for the lanes done.
+struct MdOctet {
+  double G[8], mu[8], N[8], dN[8], a[8], n0[8], n1[8], d0[8], d1[8];  // d: ddelta
+  double T0[8], T1[8], e0[8], e1[8], Ts[8], Ts2[8], br[8], sg[8], th[8], ap[8];
+  double oT0[8], oT1[8], oT2[8], oe0[8], oe1[8], oe2[8], oTs[8], oTs2[8], obr[8], osg[8], oth[8], odd[8];
+};
+// Lane l's inputs: md_step_planar's arguments (d0, d1: ddelta's components) and history h.
+inline void md_octet_set(MdOctet& o, int l, double Gstar, double mu, double N, double dN, double a, const Vec3& n,
+                         double d0, double d1, const MdState& h) {
+  o.G[l] = Gstar, o.mu[l] = mu, o.N[l] = N, o.dN[l] = dN, o.a[l] = a, o.n0[l] = n[0], o.n1[l] = n[1];
+  o.d0[l] = d0, o.d1[l] = d1, o.T0[l] = h.T[0], o.T1[l] = h.T[1], o.e0[l] = h.e[0], o.e1[l] = h.e[1];
+  o.Ts[l] = h.Tstar, o.Ts2[l] = h.Tstar2, o.br[l] = h.branch, o.sg[l] = h.sign, o.th[l] = h.theta;
+  o.ap[l] = h.a_prev;
+}
+// An unused lane: finite inputs, and md_planar_octet is not asked for it.
+inline void md_octet_empty(MdOctet& o, int l) { md_octet_set(o, l, 0, 0, 0, 0, 0, Vec3::Zero(), 0, 0, MdState{}); }
+// A done lane's results into its history h (md_step_planar's writes); returns T.
+inline Vec3 md_octet_take(const MdOctet& o, int l, MdState& h) {
+  h.a_prev = o.a[l];
+  h.T = Vec3(o.oT0[l], o.oT1[l], o.oT2[l]), h.e = Vec3(o.oe0[l], o.oe1[l], o.oe2[l]);
+  h.Tstar = o.oTs[l], h.Tstar2 = o.oTs2[l], h.branch = int32_t(o.obr[l]), h.sign = int32_t(o.osg[l]);
+  h.theta = o.oth[l], h.dd_prev = o.odd[l];
+  return h.T;
+}
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"  // GCC bug 105593, as in engine/integrate.hpp
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wpsabi"  // __m512d in and out of the always-inlined helpers
+template <int Predicate>
+__attribute__((target("avx512f"), always_inline)) inline __mmask8 lane_cmp(__m512d u, __m512d v) {
+  return _mm512_cmp_pd_mask(u, v, Predicate);
+}
+// lanes: the lanes to try.
+__attribute__((target("avx512f"))) inline unsigned md_planar_octet(MdOctet& o, unsigned lanes) {
+  auto ld = [](const double* p) __attribute__((target("avx512f"), always_inline)) { return _mm512_loadu_pd(p); };
+  auto st = [](double* p, __m512d v) __attribute__((target("avx512f"), always_inline)) { _mm512_storeu_pd(p, v); };
+  const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0), two = _mm512_set1_pd(2.0);
+  const __m512d half = _mm512_set1_pd(0.5), eight = _mm512_set1_pd(8.0), three = _mm512_set1_pd(3.0);
+  const __m512d mone = _mm512_set1_pd(-1.0);
+  const __m512i sgnbit = _mm512_set1_epi64(int64_t(1) << 63);
+  auto neg = [&](__m512d v) __attribute__((target("avx512f"), always_inline)) {  // -v: the sign bit flipped
+    return _mm512_castsi512_pd(_mm512_xor_si512(_mm512_castpd_si512(v), sgnbit));
+  };
+  auto fabs = [](__m512d v) __attribute__((target("avx512f"), always_inline)) { return _mm512_abs_pd(v); };
+  const __m512d G = ld(o.G), mu = ld(o.mu), N = ld(o.N), dN = ld(o.dN), a = ld(o.a);
+  const __m512d L = _mm512_mul_pd(mu, N);
+  const __m512d G8 = _mm512_mul_pd(eight, G);
+  const __m512d kt_prev = _mm512_mul_pd(G8, ld(o.ap)), kt1 = _mm512_mul_pd(G8, a);
+  const __m512d t0 = neg(ld(o.n1)), t1 = ld(o.n0);  // t = (-n_y, n_x, 0)
+  const __m512d T0 = ld(o.T0), T1 = ld(o.T1);
+  // rotate_into_line(T, t)
+  const __m512d vt = _mm512_add_pd(_mm512_mul_pd(T0, t0), _mm512_mul_pd(T1, t1));
+  const __m512d m0 = _mm512_sqrt_pd(_mm512_add_pd(_mm512_mul_pd(T0, T0), _mm512_mul_pd(T1, T1)));
+  __m512d Tt = _mm512_mask_blend_pd(lane_cmp<_CMP_GT_OQ>(vt, zero), neg(m0), m0);
+  Tt = _mm512_mask_blend_pd(lane_cmp<_CMP_EQ_OQ>(vt, zero), Tt, zero);
+  const __m512d et = _mm512_add_pd(_mm512_mul_pd(ld(o.e0), t0), _mm512_mul_pd(ld(o.e1), t1));
+  const __mmask8 et_pos = lane_cmp<_CMP_GT_OQ>(et, zero), et_neg = lane_cmp<_CMP_LT_OQ>(et, zero);
+  __m512d es = _mm512_mask_blend_pd(et_pos, mone, one);  // 0 lanes (et = 0 or NaN) are not done
+  const __m512d dd = _mm512_add_pd(_mm512_mul_pd(ld(o.d0), t0), _mm512_mul_pd(ld(o.d1), t1));
+  __m512d Te = _mm512_mul_pd(Tt, es);
+  const __m512d dde = _mm512_mul_pd(dd, es);
+  const __m512d mdN = _mm512_mul_pd(mu, dN);
+  // md_axis_step
+  const __m512d s = ld(o.sg), br = ld(o.br);
+  const __m512d L0 = _mm512_sub_pd(L, mdN);
+  const __m512d r = _mm512_div_pd(kt_prev, kt1);
+  const __m512d rr = _mm512_mul_pd(r, r);
+  const __mmask8 consistent =
+      lane_cmp<_CMP_LE_OQ>(fabs(_mm512_sub_pd(_mm512_mul_pd(_mm512_mul_pd(rr, r), L), L0)),
+                           _mm512_mul_pd(_mm512_set1_pd(1e-9), L0));
+  const __m512d kt0 = kt_prev, rho = rr;
+  const __m512d kt = _mm512_mul_pd(half, _mm512_add_pd(kt0, kt1));
+  const __mmask8 guard = lane_cmp<_CMP_GT_OQ>(dN, zero) & lane_cmp<_CMP_LT_OQ>(_mm512_mul_pd(kt, fabs(dd)), mdN);
+  const __m512d sd = _mm512_mul_pd(s, dde);
+  const __mmask8 b0 = lane_cmp<_CMP_EQ_OQ>(br, zero), b1 = lane_cmp<_CMP_EQ_OQ>(br, one);
+  const __mmask8 b2 = lane_cmp<_CMP_EQ_OQ>(br, two);
+  const __mmask8 turns = (__mmask8(~b1) & lane_cmp<_CMP_LT_OQ>(sd, zero)) | (b1 & lane_cmp<_CMP_GT_OQ>(sd, zero));
+  const __m512d th0 = ld(o.th);
+  const __mmask8 done = __mmask8(lanes) & lane_cmp<_CMP_GT_OQ>(L, zero) & lane_cmp<_CMP_GT_OQ>(a, zero) &
+                        (et_pos | et_neg) & lane_cmp<_CMP_GT_OQ>(L0, zero) & lane_cmp<_CMP_GT_OQ>(kt_prev, zero) &
+                        consistent & __mmask8(~guard) & __mmask8(~turns) & lane_cmp<_CMP_GE_OQ>(th0, zero);
+  if (done == 0) return 0;
+  const __m512d smdN = _mm512_mul_pd(s, mdN);
+  const __m512d Ts = _mm512_add_pd(ld(o.Ts), smdN), Ts2 = _mm512_sub_pd(ld(o.Ts2), smdN);
+  const __m512d C0 = _mm512_mask_blend_pd(b0, _mm512_mul_pd(two, L0), L0);
+  const __m512d C1 = _mm512_mask_blend_pd(b0, _mm512_mul_pd(two, L), L);
+  const __m512d q = _mm512_div_pd(fabs(dde), three);
+  auto pos = [&](__m512d v) __attribute__((target("avx512f"), always_inline)) {  // v > 0 ? v : 0
+    return _mm512_mask_blend_pd(lane_cmp<_CMP_GT_OQ>(v, zero), zero, v);
+  };
+  __m512d t2 = pos(_mm512_sub_pd(_mm512_mul_pd(th0, th0), _mm512_div_pd(_mm512_mul_pd(q, kt0), C0)));
+  const __m512d off = _mm512_mask_blend_pd(b0, half, one);
+  t2 = _mm512_add_pd(off, _mm512_mul_pd(_mm512_sub_pd(t2, off), rho));
+  t2 = _mm512_mask_blend_pd(lane_cmp<_CMP_GT_OQ>(t2, one), t2, one);  // t2 < 0 ? 0 : (t2 > 1 ? 1 : t2)
+  t2 = _mm512_mask_blend_pd(lane_cmp<_CMP_LT_OQ>(t2, zero), t2, zero);
+  t2 = pos(_mm512_sub_pd(t2, _mm512_div_pd(_mm512_mul_pd(q, kt1), C1)));
+  const __m512d th = _mm512_sqrt_pd(t2);
+  const __m512d sw1 = _mm512_mul_pd(s, _mm512_mul_pd(C1, _mm512_sub_pd(one, _mm512_mul_pd(t2, th))));
+  Te = _mm512_mask_blend_pd(b1, _mm512_add_pd(Ts2, sw1), _mm512_sub_pd(Ts, sw1));
+  Te = _mm512_mask_blend_pd(b0, Te, sw1);
+  // Masing transitions (br kept, so b0 to b2 still hold).
+  __m512d sign = s, branch = br, theta = th;
+  const __mmask8 m2 = b2 & lane_cmp<_CMP_GE_OQ>(_mm512_mul_pd(s, Te), _mm512_mul_pd(s, Ts));
+  const __mmask8 m1 = __mmask8(~m2) & b1 & lane_cmp<_CMP_LE_OQ>(_mm512_mul_pd(s, Te), _mm512_mul_pd(neg(s), Ts));
+  branch = _mm512_mask_blend_pd(m1 | m2, branch, zero);
+  theta = _mm512_mask_blend_pd(m1 | m2, theta, mone);
+  sign = _mm512_mask_blend_pd(m1, sign, neg(s));
+  // Gross sliding.
+  const __mmask8 slide = lane_cmp<_CMP_GE_OQ>(fabs(Te), L);
+  es = _mm512_mask_blend_pd(slide & lane_cmp<_CMP_LT_OQ>(Te, zero), es, neg(es));
+  Te = _mm512_mask_blend_pd(slide, Te, L);
+  sign = _mm512_mask_blend_pd(slide, sign, one);
+  branch = _mm512_mask_blend_pd(slide, branch, zero);
+  theta = _mm512_mask_blend_pd(slide, theta, zero);
+  st(o.oTs, _mm512_mask_blend_pd(slide, Ts, zero)), st(o.oTs2, _mm512_mask_blend_pd(slide, Ts2, zero));
+  st(o.oe0, _mm512_mul_pd(es, t0)), st(o.oe1, _mm512_mul_pd(es, t1)), st(o.oe2, _mm512_mul_pd(es, zero));
+  const __m512d f = _mm512_mul_pd(Te, es);
+  st(o.oT0, _mm512_mul_pd(f, t0)), st(o.oT1, _mm512_mul_pd(f, t1)), st(o.oT2, _mm512_mul_pd(f, zero));
+  st(o.obr, branch), st(o.osg, sign), st(o.oth, theta), st(o.odd, _mm512_mul_pd(dd, es));
+  return done;
+}
+#pragma GCC diagnostic pop
+#endif
 
 // md_step for the engine's dimension (planar: quasi-2D).
 inline Vec3 md_step_for(bool planar, double Gstar, double mu, double N, double dN, double a,

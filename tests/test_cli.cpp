@@ -77,18 +77,20 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
   fs::remove_all(d);
 }
 
-// The eight-lane forms (the integration and the pair loop's range test, where the CPU has
-// AVX-512) and the narrower ones give the same state, in quasi-2D (quick) and in 3D with
-// damping (hard3d); summary.json names the integration's form.
-TEST(Cli, EightAndTwoLaneIntegrationGiveTheSameState) {
+// The eight-lane forms (the integration, the pair loop's range test, quasi-2D M&D and JKR's
+// Newton, where the CPU has AVX-512) and the narrower ones give the same state, in quasi-2D
+// (quick, hard, adhe) and in 3D with damping (hard3d); summary.json names the integration's form.
+TEST(Cli, EightAndTwoLaneFormsGiveTheSameState) {
 #if defined(GRANARIA_EIGHT_LANES)
   if (!granaria::cpu_has_eight_lanes()) GTEST_SKIP() << "this CPU has no AVX-512F/VL or BMI2: no eight-lane forms";
 #else
   GTEST_SKIP() << "not an x86-64 GCC build: no eight-lane form";
 #endif
   const fs::path d = tmpdir("lanes");
-  const std::string hard3d = std::string(GRANARIA_SOURCE_DIR) + "/configs/hard3d.toml";
-  for (const auto& [cfg, steps] : {std::pair{quick, 2000}, std::pair{hard3d, 300}}) {
+  const std::string cfgs = std::string(GRANARIA_SOURCE_DIR) + "/configs/";
+  // quick and hard3d: the integration and range test; hard: M&D's octets; adhe: JKR's.
+  for (const auto& [cfg, steps] : {std::pair{quick, 2000}, std::pair{cfgs + "hard3d.toml", 300},
+                                   std::pair{cfgs + "hard.toml", 1500}, std::pair{cfgs + "adhe.toml", 1500}}) {
     const std::string run = " run " + cfg + " --steps " + std::to_string(steps) + " --threads 2 --out ";
     ASSERT_EQ(sh(bin + run + (d / "eight").string() + " --force"), 0);
     ASSERT_EQ(sh("GRANARIA_EIGHT_LANES=0 " + bin + run + (d / "two").string() + " --force"), 0);
