@@ -21,9 +21,9 @@
 #if defined(__SSE2_MATH__)
 #include <emmintrin.h>
 #endif
-#include "physics/lanes.hpp"  // GRANARIA_EIGHT_LANES, eight_lanes()
 
 #include "physics/contact_geometry.hpp"
+#include "physics/lanes.hpp"  // GRANARIA_EIGHT_LANES, eight_lanes()
 #include "physics/material.hpp"
 
 namespace granaria::physics {

@@ -352,7 +352,7 @@ __attribute__((target("avx512f"))) inline unsigned md_planar_octet(MdOctet& o, u
   auto neg = [&](__m512d v) __attribute__((target("avx512f"), always_inline)) {  // -v: the sign bit flipped
     return _mm512_castsi512_pd(_mm512_xor_si512(_mm512_castpd_si512(v), sgnbit));
   };
-  auto fabs = [](__m512d v) __attribute__((target("avx512f"), always_inline)) { return _mm512_abs_pd(v); };
+  auto magnitude = [](__m512d v) __attribute__((target("avx512f"), always_inline)) { return _mm512_abs_pd(v); };
   const __m512d G = ld(o.G), mu = ld(o.mu), N = ld(o.N), dN = ld(o.dN), a = ld(o.a);
   const __m512d L = _mm512_mul_pd(mu, N);
   const __m512d G8 = _mm512_mul_pd(eight, G);
@@ -377,11 +377,11 @@ __attribute__((target("avx512f"))) inline unsigned md_planar_octet(MdOctet& o, u
   const __m512d r = _mm512_div_pd(kt_prev, kt1);
   const __m512d rr = _mm512_mul_pd(r, r);
   const __mmask8 consistent =
-      lane_cmp<_CMP_LE_OQ>(fabs(_mm512_sub_pd(_mm512_mul_pd(_mm512_mul_pd(rr, r), L), L0)),
+      lane_cmp<_CMP_LE_OQ>(magnitude(_mm512_sub_pd(_mm512_mul_pd(_mm512_mul_pd(rr, r), L), L0)),
                            _mm512_mul_pd(_mm512_set1_pd(1e-9), L0));
   const __m512d kt0 = kt_prev, rho = rr;
   const __m512d kt = _mm512_mul_pd(half, _mm512_add_pd(kt0, kt1));
-  const __mmask8 guard = lane_cmp<_CMP_GT_OQ>(dN, zero) & lane_cmp<_CMP_LT_OQ>(_mm512_mul_pd(kt, fabs(dd)), mdN);
+  const __mmask8 guard = lane_cmp<_CMP_GT_OQ>(dN, zero) & lane_cmp<_CMP_LT_OQ>(_mm512_mul_pd(kt, magnitude(dd)), mdN);
   const __m512d sd = _mm512_mul_pd(s, dde);
   const __mmask8 b0 = lane_cmp<_CMP_EQ_OQ>(br, zero), b1 = lane_cmp<_CMP_EQ_OQ>(br, one);
   const __mmask8 b2 = lane_cmp<_CMP_EQ_OQ>(br, two);
@@ -395,7 +395,7 @@ __attribute__((target("avx512f"))) inline unsigned md_planar_octet(MdOctet& o, u
   const __m512d Ts = _mm512_add_pd(ld(o.Ts), smdN), Ts2 = _mm512_sub_pd(ld(o.Ts2), smdN);
   const __m512d C0 = _mm512_mask_blend_pd(b0, _mm512_mul_pd(two, L0), L0);
   const __m512d C1 = _mm512_mask_blend_pd(b0, _mm512_mul_pd(two, L), L);
-  const __m512d q = _mm512_div_pd(fabs(dde), three);
+  const __m512d q = _mm512_div_pd(magnitude(dde), three);
   auto pos = [&](__m512d v) __attribute__((target("avx512f"), always_inline)) {  // v > 0 ? v : 0
     return _mm512_mask_blend_pd(lane_cmp<_CMP_GT_OQ>(v, zero), zero, v);
   };
@@ -417,7 +417,7 @@ __attribute__((target("avx512f"))) inline unsigned md_planar_octet(MdOctet& o, u
   theta = _mm512_mask_blend_pd(m1 | m2, theta, mone);
   sign = _mm512_mask_blend_pd(m1, sign, neg(s));
   // Gross sliding.
-  const __mmask8 slide = lane_cmp<_CMP_GE_OQ>(fabs(Te), L);
+  const __mmask8 slide = lane_cmp<_CMP_GE_OQ>(magnitude(Te), L);
   es = _mm512_mask_blend_pd(slide & lane_cmp<_CMP_LT_OQ>(Te, zero), es, neg(es));
   Te = _mm512_mask_blend_pd(slide, Te, L);
   sign = _mm512_mask_blend_pd(slide, sign, one);
