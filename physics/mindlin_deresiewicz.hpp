@@ -305,8 +305,8 @@ inline Vec3 md_step_planar(double Gstar, double mu, double N, double dN, double 
 #if defined(GRANARIA_EIGHT_LANES)
 // md_step_planar for eight contacts at once (AVX-512F, where the CPU has it), on the path most
 // steps of a lasting contact take: loaded (L > 0, a > 0), its axis set, L0 > 0, last step's
-// radius consistent with the slip limits (no cube root), not a guard step, the branch kept,
-// theta carried. The same IEEE operations per lane in md_step_planar's order (no FMA), so the
+// radius consistent with the slip limits (no cube root), the branch kept, and either a guard
+// step (nothing slips) or theta carried. The same IEEE operations per lane in md_step_planar's order (no FMA), so the
 // same bits; a lane off that path is left to md_step_planar (the returned mask says which
 // lanes were done). In: the contacts' arguments and histories, by lane; out: the histories'
 // new fields and T, for the lanes done.
@@ -368,7 +368,7 @@ __attribute__((target("avx512f"))) inline unsigned md_planar_octet(MdOctet& o, u
   const __mmask8 et_pos = lane_cmp<_CMP_GT_OQ>(et, zero), et_neg = lane_cmp<_CMP_LT_OQ>(et, zero);
   __m512d es = _mm512_mask_blend_pd(et_pos, mone, one);  // 0 lanes (et = 0 or NaN) are not done
   const __m512d dd = _mm512_add_pd(_mm512_mul_pd(ld(o.d0), t0), _mm512_mul_pd(ld(o.d1), t1));
-  __m512d Te = _mm512_mul_pd(Tt, es);
+  const __m512d Te0 = _mm512_mul_pd(Tt, es);
   const __m512d dde = _mm512_mul_pd(dd, es);
   const __m512d mdN = _mm512_mul_pd(mu, dN);
   // md_axis_step
@@ -389,7 +389,7 @@ __attribute__((target("avx512f"))) inline unsigned md_planar_octet(MdOctet& o, u
   const __m512d th0 = ld(o.th);
   const __mmask8 done = __mmask8(lanes) & lane_cmp<_CMP_GT_OQ>(L, zero) & lane_cmp<_CMP_GT_OQ>(a, zero) &
                         (et_pos | et_neg) & lane_cmp<_CMP_GT_OQ>(L0, zero) & lane_cmp<_CMP_GT_OQ>(kt_prev, zero) &
-                        consistent & __mmask8(~guard) & __mmask8(~turns) & lane_cmp<_CMP_GE_OQ>(th0, zero);
+                        consistent & __mmask8(~turns) & (guard | lane_cmp<_CMP_GE_OQ>(th0, zero));
   if (done == 0) return 0;
   const __m512d smdN = _mm512_mul_pd(s, mdN);
   const __m512d Ts = _mm512_add_pd(ld(o.Ts), smdN), Ts2 = _mm512_sub_pd(ld(o.Ts2), smdN);
@@ -407,10 +407,11 @@ __attribute__((target("avx512f"))) inline unsigned md_planar_octet(MdOctet& o, u
   t2 = pos(_mm512_sub_pd(t2, _mm512_div_pd(_mm512_mul_pd(q, kt1), C1)));
   const __m512d th = _mm512_sqrt_pd(t2);
   const __m512d sw1 = _mm512_mul_pd(s, _mm512_mul_pd(C1, _mm512_sub_pd(one, _mm512_mul_pd(t2, th))));
-  Te = _mm512_mask_blend_pd(b1, _mm512_add_pd(Ts2, sw1), _mm512_sub_pd(Ts, sw1));
+  __m512d Te = _mm512_mask_blend_pd(b1, _mm512_add_pd(Ts2, sw1), _mm512_sub_pd(Ts, sw1));
   Te = _mm512_mask_blend_pd(b0, Te, sw1);
+  Te = _mm512_mask_blend_pd(guard, Te, _mm512_add_pd(Te0, _mm512_mul_pd(kt, dde)));  // guard: nothing slips
   // Masing transitions (br kept, so b0 to b2 still hold).
-  __m512d sign = s, branch = br, theta = th;
+  __m512d sign = s, branch = br, theta = _mm512_mask_blend_pd(guard, th, mone);  // a guard step carries none
   const __mmask8 m2 = b2 & lane_cmp<_CMP_GE_OQ>(_mm512_mul_pd(s, Te), _mm512_mul_pd(s, Ts));
   const __mmask8 m1 = __mmask8(~m2) & b1 & lane_cmp<_CMP_LE_OQ>(_mm512_mul_pd(s, Te), _mm512_mul_pd(neg(s), Ts));
   branch = _mm512_mask_blend_pd(m1 | m2, branch, zero);

@@ -60,7 +60,7 @@ TEST(MdOctet, EightLaneStepEqualsThePlanarStepBitForBit) {
   std::vector<MdState> ha(kC), hb(kC);
   std::vector<double> Nprev(kC, 0.0);
   const double Rstar = 1.5e-4, dt = 1e-7;
-  long done_lanes = 0, scalar_lanes = 0, masing = 0, slides = 0;
+  long done_lanes = 0, scalar_lanes = 0, masing = 0, slides = 0, guards = 0;
   for (int k = 0; k < 3000; ++k) {
     for (int o0 = 0; o0 < kC; o0 += 8) {
       MdOctet o;
@@ -102,6 +102,7 @@ TEST(MdOctet, EightLaneStepEqualsThePlanarStepBitForBit) {
           ++done_lanes;
           masing += before.branch != 0 && ha[c].branch == 0 && ha[c].theta == -1.0;  // theta not carried
           slides += ha[c].theta == 0.0 && ha[c].Tstar == 0.0 && ha[c].Tstar2 == 0.0;
+          guards += ha[c].theta == -1.0 && ha[c].branch == before.branch;  // nothing slipped
         } else {
           Tb = md_step_planar(P.Gstar, P.mu, N[l], dN[l], a[l], n[l], dd[l], aon[l], hb[c]);
           ++scalar_lanes;
@@ -112,11 +113,12 @@ TEST(MdOctet, EightLaneStepEqualsThePlanarStepBitForBit) {
     }
   }
   // What the comparison relies on: most lanes took the octet's path, some the scalar one, and
-  // the octet's path saw Masing transitions and slides.
+  // the octet's path saw guard steps, Masing transitions and slides.
   EXPECT_GT(done_lanes, 2 * scalar_lanes);
   EXPECT_GT(scalar_lanes, 1000);
   EXPECT_GT(masing, 10);
   EXPECT_GT(slides, 10);
+  EXPECT_GT(guards, 10);
 #else
   GTEST_SKIP() << "not an x86-64 GCC build: no octet form";
 #endif
