@@ -12,9 +12,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <cstdlib>
 #include <limits>
-#include <string_view>
 
 #include "physics/lanes.hpp"  // GRANARIA_EIGHT_LANES, eight_lanes()
 

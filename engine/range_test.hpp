@@ -6,7 +6,7 @@
 // slots, and the same d2 for each, as the scalar loop.
 #include <cstdint>
 
-#include "engine/integrate.hpp"  // GRANARIA_EIGHT_LANES, eight_lanes()
+#include "physics/lanes.hpp"  // GRANARIA_EIGHT_LANES, cpu_has_eight_lanes()
 
 namespace granaria {
 

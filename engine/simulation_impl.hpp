@@ -1214,11 +1214,13 @@ class SimulationT final : public Simulation {
         return Law::tangential_stage(pp_params_[mat[u]], G[u].g, NR[u].r, Law::prepares ? prep[u] : 0.0,
                                      S.hist[sel[u]]);
       };
+      bool by_octets = false;
 #if defined(GRANARIA_EIGHT_LANES)
       // Quasi-2D M&D: eight contacts at a time on its common path (md_planar_octet), the
       // others one at a time; the same bits.
       if constexpr (Dim == 2 && std::is_same_v<typename Law::Tangential, physics::MindlinDeresiewicz>)
         if (octets) {
+          by_octets = true;
           for (int u0 = 0; u0 < cnt; u0 += 8) {
             const int nl = std::min(8, cnt - u0);
             physics::MdOctet o;
@@ -1249,11 +1251,10 @@ class SimulationT final : public Simulation {
               store(u, r);
             }
           }
-          c = nc, kb = nkb, kend = nkend;
-          continue;
         }
 #endif
-      for (int u = 0; u < cnt; ++u) store(u, tangential(u));
+      if (!by_octets)
+        for (int u = 0; u < cnt; ++u) store(u, tangential(u));
       c = nc, kb = nkb, kend = nkend;
     }
   }

@@ -1,6 +1,7 @@
 #pragma once
 // Whether the eight-lane (AVX-512) forms run: integrate_octets (engine/integrate.hpp),
-// range_octets (engine/range_test.hpp) and JkrNormal::newton_octets. They are compiled on
+// range_octets (engine/range_test.hpp), JkrNormal::newton_octets and md_planar_octet
+// (physics/mindlin_deresiewicz.hpp). They are compiled on
 // x86-64 GCC (GRANARIA_EIGHT_LANES) with target attributes, not for the whole binary, and
 // chosen at run time. Each gives the bits of the narrower forms (their tests).
 #include <cstdlib>

@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/integrate.hpp"  // cpu_has_eight_lanes
+#include "physics/lanes.hpp"  // cpu_has_eight_lanes
 
 namespace fs = std::filesystem;
 
