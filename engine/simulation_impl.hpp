@@ -992,7 +992,7 @@ class SimulationT final : public Simulation {
     move_chunk_.push_back(n);
   }
 
-  void pair_forces(int t, int nt, size_t& active, size_t& over) {
+  void pair_forces(int t, size_t& active, size_t& over) {
     Slots& S = sl_;
     const long m = static_cast<long>(S.ri.size());
     const size_t nm = spec_.materials.size();
@@ -1011,12 +1011,7 @@ class SimulationT final : public Simulation {
     uint8_t* __restrict Live = S.live.data();
     SlotForce* __restrict Fc = S.fc.data();
     const bool refresh = !slot_cur_valid_;  // cur_ changed: ci, cj follow it
-    // Rows with a pair (or, set by wall_forces, a wall) in range, one array per thread (a shared one would have both threads
-    // storing into the same cache lines for every contact); the gather ORs them.
-    std::vector<uint8_t>& mine = row_touch_[size_t(t)];
-    mine.assign(S.g_start.size() - 1, 0);
-    if (t == 0) touch_team_ = nt;
-    uint8_t* __restrict Touch = mine.data();
+    uint8_t* __restrict Touch = row_touch_[size_t(t)].data();  // cleared by clear_touch
     assert(S.old_blk.size() == size_t((m + kBlock - 1) / kBlock) && S.blk.size() == S.old_blk.size());
     uint32_t* __restrict Blk = S.blk.data();
     const bool far = Dim == 3 && st_.size() >= spec_.far_prefetch_particles;
@@ -1257,6 +1252,14 @@ class SimulationT final : public Simulation {
         for (int u = 0; u < cnt; ++u) store(u, tangential(u));
       c = nc, kb = nkb, kend = nkend;
     }
+  }
+
+  // Rows with a pair or a wall in range (pair_forces, wall_forces), one array per thread (a
+  // shared one would have both threads storing into the same cache lines for every contact);
+  // the gather ORs them. Cleared before either stage writes it.
+  void clear_touch(int t, int nt) {
+    row_touch_[size_t(t)].assign(sl_.g_start.size() - 1, 0);
+    if (t == 0) touch_team_ = nt;
   }
 
   // The wall slots: in range when the wall is on and the gap is below range; the law with last
@@ -1722,8 +1725,12 @@ class SimulationT final : public Simulation {
     pool_.run([&](int t, int nt) {
       TeamResult& R = team_[size_t(t)];
       R.ap = R.aw = R.over_p = R.over_w = 0;
-      pair_forces(t, nt, R.ap, R.over_p);
+      // The walls first, split evenly by slot: their contacts are not (thread 1's half took
+      // 1.5-2x thread 0's time on the hard bench), and the pair loop's stealing then evens
+      // that out before the barrier.
+      clear_touch(t, nt);
       wall_forces(t, nt, R.aw, R.over_w);
+      pair_forces(t, R.ap, R.over_p);
       if (R.over_p + R.over_w > 0) over_all.fetch_add(R.over_p + R.over_w, std::memory_order_relaxed);
       // Every force is in before the gather reads it; a contact past the overlap limit stops
       // the step here, before any particle moves.
