@@ -24,6 +24,9 @@ class Recorder {
   // After every step; return false to end the run with stop_reason().
   virtual bool on_step(Simulation&) { return true; }
   virtual std::string stop_reason() const { return "completed"; }
+  // The run already ended by this recorder's stop condition (its state, restored from the
+  // run's final checkpoint, says so): a resume has no step left to run.
+  virtual bool ended() const { return false; }
   // At the end of the run (also after a resume): write output files, add summary keys.
   virtual void on_finish(Simulation&, JsonObject&) {}
   // Complete state for a bit-exact continuation, and its restoration on resume.

@@ -144,8 +144,29 @@ RunOutcome drive(RunContext& ctx) {
             rc.scene.dim, sim.law_name(), ctx.threads, integration_lanes());
   log->info("dt = {:.6g} s = {:.5f} x Rayleigh critical step {:.6g} s", rc.scene.dt,
             rc.dt_fraction, rc.rayleigh_dt);
-  log->info("running from step {} to step {} ({:.6g} s simulated) into {}", sim.step(), total,
-            double(total) * rc.scene.dt, dir.string());
+  // Resuming a run that its recorders already ended (empty, jammed, settled: its final
+  // checkpoint) steps no further; one more step would change its state and outputs. If its
+  // summary.json is that state's, nothing is written at all.
+  std::string ended_by;
+  for (const auto& r : ctx.recorders)
+    if (ended_by.empty() && r->ended()) ended_by = r->stop_reason();
+  if (!ended_by.empty()) {
+    const std::string digest = state_digest(sim);
+    std::ifstream in(dir / "summary.json");
+    const std::string summary((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    log->info("the run ended at step {} (exit_reason {}): no step left to run", sim.step(), ended_by);
+    if (summary.find("\"state_digest\": \"" + digest + "\"") != std::string::npos) {
+      log->info("summary.json is this state's: nothing written");
+      log->info("state_digest {}", digest);
+      log->flush();
+      RunOutcome out;
+      out.out_dir = ctx.dir, out.exit_reason = ended_by, out.steps = sim.step(), out.state_digest = digest;
+      return out;
+    }
+  } else {
+    log->info("running from step {} to step {} ({:.6g} s simulated) into {}", sim.step(), total,
+              double(total) * rc.scene.dt, dir.string());
+  }
 
   using Clock = std::chrono::steady_clock;
   const auto t0 = Clock::now();
@@ -188,8 +209,11 @@ RunOutcome drive(RunContext& ctx) {
   std::string error;
   out.exit_reason = total != rc.steps ? "step_limit" : "completed";
   try {
-    sim.run(total - std::min(total, sim.step()),
-            [&](const Simulation& s) { return hook(const_cast<Simulation&>(s)); });
+    if (!ended_by.empty())
+      stop_reason = ended_by;
+    else
+      sim.run(total - std::min(total, sim.step()),
+              [&](const Simulation& s) { return hook(const_cast<Simulation&>(s)); });
     if (!stop_reason.empty()) out.exit_reason = stop_reason;
   } catch (const RunError& e) {
     error = e.what();
@@ -202,7 +226,8 @@ RunOutcome drive(RunContext& ctx) {
     out.diagnostic_checkpoint = write_diagnostic(ctx, sim);
   }
   // Always at the end of a run, unless it blew up (a non-physical state is no restart point).
-  const std::string last_ckpt = out.exit_code != kBlowUp ? checkpoints.write_now(sim) : "";
+  // (An ended run resumed: the checkpoint it resumed from is this state's.)
+  const std::string last_ckpt = out.exit_code != kBlowUp && ended_by.empty() ? checkpoints.write_now(sim) : "";
   if (interrupted) {
     out.exit_reason = "interrupted";
     out.exit_code = kInterrupted;

@@ -169,6 +169,7 @@ class SettleRecorder final : public Recorder {
   SettleRecorder(const RunConfig& rc, std::string dir) : rc_(rc), dir_(std::move(dir)) {}
   std::string name() const override { return "settle"; }
   std::string stop_reason() const override { return "settled"; }
+  bool ended() const override { return settled_; }
   bool on_step(Simulation& sim) override {
     const auto& S = rc_.silo->settle;
     if (sim.step() % S.check_interval_steps != 0 || sim.time() < S.min_time_s) return true;
@@ -232,6 +233,7 @@ class DischargeRecorder final : public Recorder {
       : rc_(rc), D_(rc.silo->discharge), G_(rc.silo->geom), dir_(std::move(dir)) {}
   std::string name() const override { return "discharge"; }
   std::string stop_reason() const override { return reason_; }
+  bool ended() const override { return reason_ != "completed"; }
 
   void on_start(Simulation& sim) override {
     if (D_.open_at_s <= sim.time()) open(sim);

@@ -308,6 +308,46 @@ TEST(Silo, ResumedDischargeRecordsTheSame) {
             json_value(slurp(base / "broken" / "summary.json"), "t_50"));
 }
 
+// A discharge that ended (empty) and is resumed steps no further: one step more would change
+// its state, digest and files. Its checkpoints and outputs stay byte for byte; without its
+// summary.json the resume writes one for the same state, and still no checkpoint.
+TEST(Silo, ResumingAnEndedDischargeStepsNoFurther) {
+  const fs::path base = testing_scratch::scratch_dir("granaria_test_silo_ended");
+  fs::create_directories(base);
+  std::ofstream(base / "wide.toml") << silo_config(kWide, packing_block(packing().string()),
+                                                   kDischargeWide, 400000, 0.0);
+  const std::string bin = GRANARIA_BINARY, out = (base / "out").string();
+  ASSERT_EQ(std::system((bin + " run " + (base / "wide.toml").string() + " --out " + out +
+                         " > /dev/null 2>&1").c_str()), 0);
+  const std::string summary = slurp(base / "out" / "summary.json");
+  ASSERT_EQ(json_value(summary, "exit_reason"), "empty");
+  auto files = [&] {  // every file but run.log, by path
+    std::map<std::string, std::string> m;
+    for (const auto& e : fs::recursive_directory_iterator(out))
+      if (e.is_regular_file() && e.path().filename() != "run.log") m[e.path().string()] = slurp(e.path());
+    return m;
+  };
+  const auto before = files();
+  ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
+  EXPECT_TRUE(files() == before) << "a resume of the ended run changed its files";
+  EXPECT_NE(slurp(base / "out" / "run.log").find("no step left to run"), std::string::npos);
+  fs::remove(base / "out" / "summary.json");
+  ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
+  const std::string again = slurp(base / "out" / "summary.json");
+  EXPECT_EQ(json_value(again, "exit_reason"), "empty");
+  EXPECT_EQ(json_value(again, "steps"), json_value(summary, "steps"));
+  EXPECT_EQ(json_value(again, "state_digest"), json_value(summary, "state_digest"));
+  // The recorders' files are written again (the same records); the checkpoints are untouched.
+  const auto after = files();
+  EXPECT_EQ(after.size(), before.size());
+  for (const auto& [path, text] : before) {
+    const fs::path f(path);
+    if (f.extension() == ".csv" || f.parent_path().filename() == "checkpoints") {
+      EXPECT_TRUE(after.count(path) && after.at(path) == text) << path;
+    }
+  }
+}
+
 // A packing saved by an older engine lacks the history columns added since; the import starts
 // each at its value in a new contact, not at zero (md_theta_end = -1 means "not known, recompute
 // theta"; a zero would claim a fully slipped contact), and lists it.
