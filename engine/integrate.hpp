@@ -88,6 +88,8 @@ struct IntegrateAcc {
   int changed;     // a cell changed
   double d2;       // largest squared displacement since the list build
   double lo[3];    // smallest new coordinate per axis (quasi-2D: x, y)
+  double step2;    // largest squared step |v dt|^2 (v the new velocity; the sum over axes in
+                   // order): bounds the next step's overlaps (the engine's overlap bound)
 };
 
 // One particle. check_inert (quasi-2D, after particles_mut): v_z, w_x, w_y, not integrated,
@@ -121,6 +123,9 @@ inline void integrate_one(const MotionFields& M, const MotionParams& P, const Sc
                             : std::isfinite(*v[0] + *v[1] + *w[2]) &&
                                   (!check_inert || std::isfinite(*v[2] + *w[0] + *w[1]));
   if (!fin) A.bad = std::min(A.bad, p);
+  double s2 = 0;
+  for (int d = 0; d < Dim; ++d) s2 = d == 0 ? (*v[0] * dt) * (*v[0] * dt) : s2 + (*v[d] * dt) * (*v[d] * dt);
+  A.step2 = std::max(A.step2, s2);
   for (int d = 0; d < Dim; ++d) A.lo[d] = std::min(A.lo[d], *x[d]);
   scan_cell<Dim>(G, p, *x[0], *x[1], Dim == 3 ? *x[2] : 0.0, A.d2, A.sbad, A.changed);
 }
@@ -166,6 +171,7 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
   const __m128d last0 = _mm_set1_pd(double(G.nc[0] - 1)), last1 = _mm_set1_pd(double(G.nc[1] - 1));
   const __m128d nc0 = _mm_set1_pd(double(G.nc[0]));
   __m128d d2 = _mm_set1_pd(A.d2), xlo = _mm_set1_pd(A.lo[0]), ylo = _mm_set1_pd(A.lo[1]);
+  __m128d st2 = _mm_set1_pd(A.step2);
   __m128i diff = _mm_setzero_si128();
   long p = b;
   for (; p + 1 < e; p += 2) {
@@ -184,8 +190,10 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
       v1 = _mm_div_pd(_mm_add_pd(_mm_mul_pd(v1, ctm), a1), ctp);
       w = _mm_div_pd(_mm_add_pd(_mm_mul_pd(w, _mm_sub_pd(one, cr)), aw), _mm_add_pd(one, cr));
     }
-    const __m128d x = _mm_add_pd(_mm_loadu_pd(px + p), _mm_mul_pd(v0, dt));
-    const __m128d y = _mm_add_pd(_mm_loadu_pd(py + p), _mm_mul_pd(v1, dt));
+    const __m128d sx = _mm_mul_pd(v0, dt), sy = _mm_mul_pd(v1, dt);
+    const __m128d x = _mm_add_pd(_mm_loadu_pd(px + p), sx);
+    const __m128d y = _mm_add_pd(_mm_loadu_pd(py + p), sy);
+    st2 = _mm_max_pd(_mm_add_pd(_mm_mul_pd(sx, sx), _mm_mul_pd(sy, sy)), st2);
     _mm_storeu_pd(vx + p, v0), _mm_storeu_pd(vy + p, v1), _mm_storeu_pd(wz + p, w);
     _mm_storeu_pd(px + p, x), _mm_storeu_pd(py + p, y);
     xlo = _mm_min_pd(x, xlo), ylo = _mm_min_pd(y, ylo);
@@ -216,6 +224,7 @@ inline long integrate_pairs_2d(const MotionFields& M, const MotionParams& P, con
   auto lane_max = [](__m128d v) { return std::max(_mm_cvtsd_f64(v), _mm_cvtsd_f64(_mm_unpackhi_pd(v, v))); };
   auto lane_min = [](__m128d v) { return std::min(_mm_cvtsd_f64(v), _mm_cvtsd_f64(_mm_unpackhi_pd(v, v))); };
   A.d2 = std::max(A.d2, lane_max(d2));
+  A.step2 = std::max(A.step2, lane_max(st2));
   A.lo[0] = std::min(A.lo[0], lane_min(xlo)), A.lo[1] = std::min(A.lo[1], lane_min(ylo));
   if (_mm_movemask_epi8(_mm_cmpeq_epi32(diff, _mm_setzero_si128())) != 0xffff) A.changed = 1;
   return p;
@@ -247,7 +256,7 @@ inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, con
     last[d] = _mm_set1_pd(double(G.nc[d] - 1)), xlo[d] = _mm_set1_pd(A.lo[d]);
   // The cell number in doubles, exact below 2e8 cells (setup_grid), as in integrate_pairs_2d.
   const __m128d nc0 = _mm_set1_pd(double(G.nc[0])), nc01 = _mm_set1_pd(double(G.nc[0] * G.nc[1]));
-  __m128d d2 = _mm_set1_pd(A.d2);
+  __m128d d2 = _mm_set1_pd(A.d2), st2 = _mm_set1_pd(A.step2);
   __m128i diff = _mm_setzero_si128();
   long p = b;
   for (; p + 1 < e; p += 2) {
@@ -265,6 +274,14 @@ inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, con
         vv[d] = _mm_div_pd(_mm_add_pd(_mm_mul_pd(vv[d], _mm_sub_pd(one, ct)), a), _mm_add_pd(one, ct));
       }
       xx[d] = _mm_add_pd(_mm_loadu_pd(x[d] + p), _mm_mul_pd(vv[d], dt));
+    }
+    {
+      __m128d s2 = _mm_setzero_pd();
+      for (int d = 0; d < 3; ++d) {
+        const __m128d sd = _mm_mul_pd(vv[d], dt);
+        s2 = d == 0 ? _mm_mul_pd(sd, sd) : _mm_add_pd(s2, _mm_mul_pd(sd, sd));
+      }
+      st2 = _mm_max_pd(s2, st2);
     }
     for (int d = 0; d < 3; ++d) {
       const __m128d a = _mm_mul_pd(_mm_div_pd(_mm_loadu_pd(t[d] + p), I), dt);  // T / I * dt
@@ -311,6 +328,7 @@ inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, con
   auto lane_max = [](__m128d u) { return std::max(_mm_cvtsd_f64(u), _mm_cvtsd_f64(_mm_unpackhi_pd(u, u))); };
   auto lane_min = [](__m128d u) { return std::min(_mm_cvtsd_f64(u), _mm_cvtsd_f64(_mm_unpackhi_pd(u, u))); };
   A.d2 = std::max(A.d2, lane_max(d2));
+  A.step2 = std::max(A.step2, lane_max(st2));
   for (int d = 0; d < 3; ++d) A.lo[d] = std::min(A.lo[d], lane_min(xlo[d]));
   if (_mm_movemask_epi8(_mm_cmpeq_epi32(diff, _mm_setzero_si128())) != 0xffff) A.changed = 1;
   return p;
@@ -363,7 +381,7 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
     lo[d] = _mm512_set1_pd(G.lo[d]), hi[d] = _mm512_set1_pd(G.hi[d]), inv[d] = _mm512_set1_pd(G.inv[d]),
     last[d] = _mm512_set1_pd(double(G.nc[d] - 1)), xlo[d] = _mm512_set1_pd(A.lo[d]);
   const __m512d nc0 = _mm512_set1_pd(double(G.nc[0])), nc01 = _mm512_set1_pd(double(G.nc[0] * G.nc[1]));
-  __m512d d2 = _mm512_set1_pd(A.d2);
+  __m512d d2 = _mm512_set1_pd(A.d2), st2 = _mm512_set1_pd(A.step2);
   __m256i diff = _mm256_setzero_si256();
   long p = b;
   for (; p + 7 < e; p += 8) {
@@ -372,13 +390,16 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
     if (!undamped)
       ct = _mm512_mul_pd(_mm512_mul_pd(absolute ? _mm512_div_pd(beta, m) : beta, half), dt),
       cr = _mm512_mul_pd(_mm512_mul_pd(absolute ? _mm512_div_pd(beta, I) : beta, half), dt);
-    __m512d vv[3], ww[3], xx[3];
+    __m512d vv[3], ww[3], xx[3], s2 = _mm512_setzero_pd();
     for (int d = 0; d < nf; ++d) {
       vv[d] = octet_axis_step(M.v[d] + p, M.f[d] + p, m, ct, dt, undamped);
-      xx[d] = _mm512_add_pd(_mm512_loadu_pd(M.x[d] + p), _mm512_mul_pd(vv[d], dt));
+      const __m512d sd = _mm512_mul_pd(vv[d], dt);
+      xx[d] = _mm512_add_pd(_mm512_loadu_pd(M.x[d] + p), sd);
       _mm512_storeu_pd(M.x[d] + p, xx[d]);
       xlo[d] = _mm512_min_pd(xx[d], xlo[d]);
+      s2 = d == 0 ? _mm512_mul_pd(sd, sd) : _mm512_add_pd(s2, _mm512_mul_pd(sd, sd));
     }
+    st2 = _mm512_max_pd(s2, st2);
     for (int d = nt0; d < 3; ++d) ww[d] = octet_axis_step(M.w[d] + p, M.t[d] + p, I, cr, dt, undamped);
     // isfinite of v_x + v_y (+ v_z) (+ w_x + w_y) + w_z, summed in that order
     __m512d sum = vv[0];
@@ -421,6 +442,7 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
       diff = _mm256_or_si256(diff, _mm256_xor_si256(c, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(old + p))));
   }
   A.d2 = std::max(A.d2, _mm512_reduce_max_pd(d2));
+  A.step2 = std::max(A.step2, _mm512_reduce_max_pd(st2));
   for (int d = 0; d < Dim; ++d) A.lo[d] = std::min(A.lo[d], _mm512_reduce_min_pd(xlo[d]));
   if (!_mm256_testz_si256(diff, diff)) A.changed = 1;
   return p;

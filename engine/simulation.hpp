@@ -35,6 +35,8 @@ struct PhaseTimes {
   uint64_t fewer_thread_steps = 0;  // steps run on fewer threads (min_particles_per_thread)
   uint64_t counting_sorts = 0;      // steps whose cell sort counted and placed every particle
   uint64_t few_mover_sorts = 0;     // steps whose cell sort moved only the few that changed cell
+  uint64_t history_copies = 0;      // steps that copied the contacts' history first (the overlap
+                                    // bound did not clear them and they did not rebuild the list)
 };
 
 class Simulation {
@@ -61,6 +63,10 @@ class Simulation {
   virtual void import_contacts(bool walls, const ContactState& s) = 0;
   virtual void set_clock(uint64_t step, double time) = 0;
   virtual const PhaseTimes& phase_times() const = 0;
+  // After a step that threw RunError: whether the contacts' history is still the last completed
+  // step's (false only after a non-finite force or velocity on a step the overlap bound
+  // cleared, whose pair loop had advanced it in place). True after a completed step.
+  virtual bool last_step_history_kept() const = 0;
   virtual double kinetic_energy() const = 0;
   // No particle's coordinate along axis (0..2) is below it: the minimum over the store after
   // the last step's integration (a removal since can only raise the true minimum), or the

@@ -7,7 +7,9 @@
 //      cells), each pair once, holding the pair's history; rebuilt when a particle has moved
 //      0.45 skin, the history carried to the new slots by id key; with them, each particle's
 //      wall slots (the walls within range + skin, from its cell's wall list)
-//   3+4. per pair or wall slot in range: the law, last step's history in, this step's out
+//   3+4. per pair or wall slot in range: the law, its history advanced in place (pairs; a
+//      copy first only when the overlap bound cannot rule out a failing step) or from last
+//      step's into this step's (walls)
 //   5+6. per particle: gather its contacts (pairs by ascending partner id, then walls in wall
 //      order), integrate paper eq. 1-4, and scan the new position for the next step's sort
 //      (cell, domain test, displacement since the list build)
@@ -120,6 +122,7 @@ class SimulationT final : public Simulation {
     pos_lo_valid_ = false;
     nb_valid_ = false;    // the caller may move, add or reorder particles
     energy_window_.clear();  // the caller may change the energy
+    bound_valid_ = false;    // and any position, velocity or radius
     return st_;
   }
   uint64_t step() const override { return step_; }
@@ -130,11 +133,13 @@ class SimulationT final : public Simulation {
   std::string law_name() const override { return physics::law_name<Law>(); }
   void set_wall_enabled(size_t w, bool on) override {
     if (wall_on_.at(w) != on) energy_window_.clear();  // its contacts' energy goes or comes
+    if (on && !wall_on_.at(w)) bound_valid_ = false;  // its overlaps appear (one going raises none)
     wall_on_.at(w) = on;
   }
   bool wall_enabled(size_t w) const override { return wall_on_.at(w); }
   void set_clock(uint64_t step, double time) override { step_ = step, time_ = time; }
   const PhaseTimes& phase_times() const override { return times_; }
+  bool last_step_history_kept() const override { return !history_advanced_; }
 
   void remove_particles(const std::vector<char>& keep) override {
     if (nb_valid_) {  // the list keeps its rows; a removed particle's row is dead
@@ -227,6 +232,7 @@ class SimulationT final : public Simulation {
   }
 
   void import_contacts(bool walls, const ContactState& s) override {
+    if (!walls) history_advanced_ = false;  // the imported history replaces it
     const size_t n = s.a.size();
     std::vector<std::string> names;
     History probe{};
@@ -263,9 +269,11 @@ class SimulationT final : public Simulation {
   }
 
  private:
-  // Pair slots: the neighbour list's pairs, each once, i = the lower id. A slot's history
-  // is double-buffered (last step's in, this step's out), so a failed step leaves the last
-  // completed one; it is meaningful only while the pair is in range (live).
+  // Pair slots: the neighbour list's pairs, each once, i = the lower id. A slot's history is
+  // advanced in place; a failed step still leaves the last completed one (forces_and_motion:
+  // the overlap bound, the old slots after a rebuild, or a copy). It is meaningful only while
+  // the pair was in range (old_live). Wall slots' history is double-buffered (last step's
+  // in, this step's out).
   // What the gather reads of a slot, in one place: quasi-2D f_x, f_y and (n x T)_z.
   struct SlotForce {
     double f[Dim];
@@ -277,7 +285,9 @@ class SimulationT final : public Simulation {
     // a slot of a removed row holds ci = cj = 0.
     std::vector<uint32_t> ci, cj;
     std::vector<uint32_t> a, b;              // ids of i and j (a < b)
-    std::vector<History> hist, old_hist;     // this step's / last step's
+    // The contacts' history, advanced in place by the pair loop; old_hist: a copy taken before a
+    // step that the overlap bound does not clear (forces_and_motion), restored if it fails.
+    std::vector<History> hist, old_hist;
     std::vector<uint8_t> live, old_live;     // in range this step / last step
     std::vector<SlotForce> fc;               // force on i, n x T (torque / radius)
     std::vector<uint32_t> g_start, g_list;   // by row: 2 slot + (row is j), ascending partner id
@@ -295,7 +305,7 @@ class SimulationT final : public Simulation {
     std::vector<uint8_t> w_live, w_old_live;
     std::vector<SlotForce> w_fc;
     void rotate_buffers() {
-      hist.swap(old_hist), live.swap(old_live), blk.swap(old_blk);
+      live.swap(old_live), blk.swap(old_blk);
       w_hist.swap(w_old_hist), w_live.swap(w_old_live);
     }
   };
@@ -730,13 +740,14 @@ class SimulationT final : public Simulation {
     nb_tl_.resize(size_t(team));  // a smaller team left the others' lists stale
     // The source of the history: an imported list, else last step's slots.
     const bool from_stash = stash_.valid;
-    const std::vector<History>& src_h = from_stash ? stash_.hist : sl_.old_hist;
+    const std::vector<History>& src_h = from_stash ? stash_.hist : sl_.hist;
     HistoryMap src;
     src.build(from_stash ? stash_.a : sl_.a, from_stash ? stash_.b : sl_.b);
     // The buffers of the list before last (spare_) are reused: no allocation, and no value
-    // initialisation of the histories, which are written before they are read (hist for
-    // slots in range, old_hist where old_live).
+    // initialisation of the histories, which are written before they are read (where old_live
+    // here, else by the pair loop).
     Slots S = std::move(spare_);
+    std::vector<History>().swap(S.old_hist);  // a copy is made only when a step needs it
     const long nl = long(nb_tl_.size());
     std::vector<size_t> off(size_t(nl) + 1, 0);  // each thread list's first slot
     for (long t = 0; t < nl; ++t) off[t + 1] = off[t] + nb_tl_[t].size() / 2;
@@ -748,7 +759,7 @@ class SimulationT final : public Simulation {
       if (v.capacity() < m) v.reserve(m + m / 4);
       v.resize(m);
     };
-    fit(S.ri), fit(S.rj), fit(S.ci), fit(S.cj), fit(S.a), fit(S.b), fit(S.hist), fit(S.old_hist);
+    fit(S.ri), fit(S.rj), fit(S.ci), fit(S.cj), fit(S.a), fit(S.b), fit(S.hist);
     S.live.assign(m, 0), S.old_live.assign(m, 0);
     fit(S.fc);  // quasi-2D: written each step; 3D: written and read while in range
     S.blk.resize(size_t((long(m) + kBlock - 1) / kBlock)), S.old_blk.assign(S.blk.size(), 0);
@@ -775,7 +786,7 @@ class SimulationT final : public Simulation {
           S.a[k] = st_.id[S.ri[k]], S.b[k] = st_.id[S.rj[k]];
           const int64_t old = src.find(S.a[k], S.b[k]);
           if (old >= 0 && (from_stash || sl_.old_live[old]))
-            S.old_hist[k] = src_h[old], S.old_live[k] = 1;
+            S.hist[k] = src_h[old], S.old_live[k] = 1;
           ++cnt[p], ++cnt[q];
           if (k % kBlock == 0) S.blk_row[k / kBlock] = p;
         }
@@ -907,8 +918,8 @@ class SimulationT final : public Simulation {
   static constexpr uint64_t kSplitEvery = 8;        // steps between recomputed shares (split_work)
   static constexpr uint64_t kLawCost = 20;  // instructions of a law / of a range test, about
   static constexpr size_t kPrefetchBytes = size_t(8) << 20;  // slot histories and forces
-  // A new contact's history (initialised before main, not for use before it). Slots copy
-  // from a pointer to it or to last step's: the ternary's temporary cost a failed
+  // A new contact's history (initialised before main, not for use before it). Wall slots
+  // copy from a pointer to it or to last step's: the ternary's temporary cost a failed
   // store-to-load forward per contact (GCC stores its parts, then loads it whole).
   inline static const History kFreshHistory{};
   // The threads' shares of the pair loop and of the gather and integration, and their chunks
@@ -992,7 +1003,7 @@ class SimulationT final : public Simulation {
     move_chunk_.push_back(n);
   }
 
-  void pair_forces(int t, size_t& active, size_t& over) {
+  void pair_forces(int t, size_t& active, size_t& over, double& slack) {
     Slots& S = sl_;
     const long m = static_cast<long>(S.ri.size());
     const size_t nm = spec_.materials.size();
@@ -1069,12 +1080,7 @@ class SimulationT final : public Simulation {
     // Inlined by force: GCC's IPA takes a function of prefetches alone for one without effect
     // and drops its calls.
     auto prefetch = [&](const uint32_t* sel, int cnt) __attribute__((always_inline)) {
-      // Every cache line of [a, a + len) (len is a constant: unrolled); pfw for writing.
-      auto pf = [](const void* a, size_t len) __attribute__((always_inline)) {
-        const char* c = static_cast<const char*>(a);
-        for (size_t o = 0; o < len; o += 64) __builtin_prefetch(c + o);
-        __builtin_prefetch(c + len - 1);
-      };
+      // Every cache line of [a, a + len) (len is a constant: unrolled), for writing.
       auto pfw = [](void* a, size_t len) __attribute__((always_inline)) {
         char* c = static_cast<char*>(a);
         for (size_t o = 0; o < len; o += 64) __builtin_prefetch(c + o, 1);
@@ -1082,7 +1088,7 @@ class SimulationT final : public Simulation {
       };
       for (int u = 0; u < cnt; ++u) {
         const uint32_t s = sel[u], i = Ci[s], j = Cj[s];
-        pf(&S.old_hist[s], sizeof(History)), pfw(&S.hist[s], sizeof(History)), pfw(&Fc[s], sizeof(SlotForce));
+        pfw(&S.hist[s], sizeof(History)), pfw(&Fc[s], sizeof(SlotForce));
         for (const uint32_t k : {i, j}) {
           __builtin_prefetch(&st_.vx[k]), __builtin_prefetch(&st_.vy[k]), __builtin_prefetch(&st_.wz[k]);
           if constexpr (Dim == 3)
@@ -1093,7 +1099,8 @@ class SimulationT final : public Simulation {
       }
     };
     // Prefetching pays only where the slots outgrow the caches; below, its instructions cost
-    // 2% (HARD and ADHE at 1 thread).
+    // 2% (HARD and ADHE at 1 thread). The threshold is the slot count measured when a slot
+    // held two histories (session 18).
     const bool ahead = size_t(m) * (2 * sizeof(History) + sizeof(SlotForce)) > kPrefetchBytes;
     uint32_t sels[2][kBlock + 8];  // + 8: range_octets stores eight entries at a time
     double D2s[2][kBlock + 8];
@@ -1154,6 +1161,7 @@ class SimulationT final : public Simulation {
         g.dt = dt;
         g.planar = Dim == 2;
         over += g.overlap > lim * std::min(ri, rj);
+        slack = std::max(slack, g.overlap - lim * std::min(ri, rj));
         mat[u] = size_t(st_.material[i]) * nm + size_t(st_.material[j]);
       }
       // The laws in stages, each over the block (ContactLaw::compute): normal, the tangential
@@ -1170,7 +1178,7 @@ class SimulationT final : public Simulation {
         for (int u = 0; u < cnt; ++u) {
           const uint32_t s = sel[u];
           History& h = S.hist[s];
-          h = *(S.old_live[s] ? &S.old_hist[s] : &kFreshHistory);
+          if (!S.old_live[s]) h = kFreshHistory;
           physics::NormalResult& r = *::new (static_cast<void*>(&NR[u].r)) physics::NormalResult;
           typename Law::Normal::Solve sv;
           if (Law::normal_begin(pp_params_[mat[u]], G[u].g, h, r, sv, first[ns]))
@@ -1185,7 +1193,7 @@ class SimulationT final : public Simulation {
         for (int u = 0; u < cnt; ++u) {
           const uint32_t s = sel[u];
           History& h = S.hist[s];
-          h = *(S.old_live[s] ? &S.old_hist[s] : &kFreshHistory);
+          if (!S.old_live[s]) h = kFreshHistory;
           ::new (static_cast<void*>(&NR[u].r)) physics::NormalResult(Law::normal_stage(pp_params_[mat[u]], G[u].g, h));
         }
       }
@@ -1264,7 +1272,7 @@ class SimulationT final : public Simulation {
 
   // The wall slots: in range when the wall is on and the gap is below range; the law with last
   // step's history where the slot was in range then. A row with one in range is touched.
-  void wall_forces(int t, int nt, size_t& active, size_t& over) {
+  void wall_forces(int t, int nt, size_t& active, size_t& over, double& slack) {
     Slots& S = sl_;
     const long m = static_cast<long>(S.w_row.size());
     const size_t nw = spec_.walls.size();
@@ -1295,6 +1303,7 @@ class SimulationT final : public Simulation {
           Law::compute(pw_params_[st_.material[p] * nw + w], g, h);
       active += res.active;
       over += g.overlap > lim * r;
+      slack = std::max(slack, g.overlap - lim * r);
       Touch[row] = 1;
       const Vec3 cvec = g.n.cross(res.tang);
       for (int e = 0; e < Dim; ++e) S.w_fc[k].f[e] = res.force[e];
@@ -1459,6 +1468,7 @@ class SimulationT final : public Simulation {
     long bad_force;                // first particle with a non-finite force in its chunks
     IntegrateAcc acc;
     size_t ap, aw, over_p, over_w;  // contacts active and past the overlap limit: pairs, walls
+    double slack;                   // max over contacts in range of overlap - limit (m)
   };
   struct MotionSetup {
     bool check_inert;
@@ -1486,7 +1496,7 @@ class SimulationT final : public Simulation {
     constexpr double inf = std::numeric_limits<double>::infinity();
     auto chunk = [this](long c, long& b, long& e) { b = move_chunk_[size_t(c)], e = move_chunk_[size_t(c) + 1]; };
     // Pass 1: forces and torques. All are checked before any particle moves, so a
-    // non-finite force leaves the last completed step intact.
+    // non-finite force leaves the particles as the last completed step left them.
     long bf = n;
     for (long c = gather_queue_.next(t), b, e; c >= 0; c = gather_queue_.next(t))
       chunk(c, b, e), bf = std::min(bf, gather_block(b, e));
@@ -1496,7 +1506,7 @@ class SimulationT final : public Simulation {
     long bad_force = n;  // the same for every thread
     for (int u = 0; u < nt; ++u) bad_force = std::min(bad_force, team_[size_t(u)].bad_force);
     // Pass 2: integrate and scan.
-    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}, 0.0};
     if (bad_force == n)
       for (long c = integrate_queue_.next(t), b, e; c >= 0; c = integrate_queue_.next(t))
         chunk(c, b, e), integrate_block(b, e, M.SG, M.check_inert, A);
@@ -1512,7 +1522,7 @@ class SimulationT final : public Simulation {
       for (auto* f : {&st_.fz, &st_.tx, &st_.ty}) std::fill(f->begin(), f->end(), 0.0);
     constexpr double inf = std::numeric_limits<double>::infinity();
     long bad_force = n;
-    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}, 0.0};
     for (int u = 0; u < nt; ++u) {
       const TeamResult& r = team_[size_t(u)];
       bad_force = std::min(bad_force, r.bad_force);
@@ -1673,6 +1683,7 @@ class SimulationT final : public Simulation {
     t0 = Clock::now();
     sl_.rotate_buffers();
     rebuilt_ = stash_.consumed = wall_stash_.consumed = false;
+    pairs_ran_ = backed_up_ = false;
     try {
       forces_and_motion(t0);
     } catch (const RunError&) {
@@ -1680,11 +1691,17 @@ class SimulationT final : public Simulation {
       // one for a non-finite velocity throws before integrating), with its contact lists, for
       // the diagnostic checkpoint. After a rebuild that is the old slots (or the imported
       // list): the new ones lack the pairs that moved out of reach; the next step builds again
-      // from them.
+      // from them. Without, the history copied before the pair loop, if the overlap bound did
+      // not clear the step; if it did, the history is the failed step's (history_advanced_,
+      // kept until an import replaces it).
       if (rebuilt_) {
         sl_ = std::move(prev_sl_);
         nb_valid_ = false;
         for (Stash* st : {&stash_, &wall_stash_}) st->valid = st->consumed;
+      } else if (backed_up_) {
+        sl_.hist.swap(sl_.old_hist);
+      } else {
+        history_advanced_ = history_advanced_ || pairs_ran_;
       }
       sl_.rotate_buffers();
       cells_valid_ = false;
@@ -1708,9 +1725,42 @@ class SimulationT final : public Simulation {
     }
   }
 
+  // Every overlap at this step's positions is at most its value at the last step's plus the
+  // two spheres' steps |v dt| (a wall's: plus one; walls are fixed, and distances to a plane or
+  // a plate change by at most the step). So no contact can pass max_overlap_fraction if
+  // slack + 2 step < 0, slack = the last step's largest overlap - limit over its contacts in
+  // range, and -limit of the smallest sphere for the pairs out of range then. The margin
+  // covers the rounding: 1e-9 of the step and of the smallest radius, and 16 ulp of the
+  // largest coordinate of the domain (a stored step x + v dt - x differs from v dt by up to
+  // half an ulp of x).
+  bool overlap_bound_clears() const {
+    const double margin = 1e-9 * rmin_ + 16.0 * std::numeric_limits<double>::epsilon() * coord_max_;
+    return bound_valid_ && bound_slack_ + 2.0 * std::sqrt(bound_step2_) * (1.0 + 1e-9) + margin < 0.0;
+  }
+
   void forces_and_motion(Clock::time_point t0) {
     detect();
     times_.detect += secs(t0);
+    // The pair loop advances the contacts' history in place. If this step fails, the last
+    // completed step's history is still there: after a rebuild in the old slots (prev_sl_),
+    // and where the overlap bound clears the step in hist itself, since only the overlap
+    // guard stops a step before the gather (a non-finite force, in the gather, then leaves it
+    // advanced: history_advanced_). Otherwise it is copied first (old_hist).
+    const bool clears = overlap_bound_clears();
+    if (!bound_valid_) {  // the first step, after particles_mut, a wall switched on or a failed step
+      rmin_ = std::numeric_limits<double>::infinity();
+      for (double r : st_.radius) rmin_ = std::min(rmin_, r);
+      coord_max_ = 0;
+      for (int d = 0; d < 3; ++d) coord_max_ = std::max({coord_max_, std::abs(spec_.lo[d]), std::abs(spec_.hi[d])});
+    }
+    bound_valid_ = false;  // until this step completes
+    backed_up_ = !rebuilt_ && !clears;
+    if (backed_up_) {
+      sl_.old_hist.resize(sl_.hist.size());
+      std::copy(sl_.hist.begin(), sl_.hist.end(), sl_.old_hist.begin());
+      ++times_.history_copies;
+    }
+    pairs_ran_ = true;
 
     // Forces, then gather and integration, in one parallel region (team.hpp: our barriers,
     // and no region for a team of one).
@@ -1725,12 +1775,13 @@ class SimulationT final : public Simulation {
     pool_.run([&](int t, int nt) {
       TeamResult& R = team_[size_t(t)];
       R.ap = R.aw = R.over_p = R.over_w = 0;
+      R.slack = -std::numeric_limits<double>::infinity();
       // The walls first, split evenly by slot: their contacts are not (thread 1's half took
       // 1.5-2x thread 0's time on the hard bench), and the pair loop's stealing then evens
       // that out before the barrier.
       clear_touch(t, nt);
-      wall_forces(t, nt, R.aw, R.over_w);
-      pair_forces(t, R.ap, R.over_p);
+      wall_forces(t, nt, R.aw, R.over_w, R.slack);
+      pair_forces(t, R.ap, R.over_p, R.slack);
       if (R.over_p + R.over_w > 0) over_all.fetch_add(R.over_p + R.over_w, std::memory_order_relaxed);
       // Every force is in before the gather reads it; a contact past the overlap limit stops
       // the step here, before any particle moves.
@@ -1739,10 +1790,12 @@ class SimulationT final : public Simulation {
       if (over_all.load(std::memory_order_relaxed) == 0) move_particles(t, nt, M);
     });
     size_t ap = 0, aw = 0, over_p = 0, over_w = 0;
+    double slack = -spec_.max_overlap_fraction * rmin_;  // the pairs out of range (see above)
     for (int u = 0; u < team; ++u) {
       const TeamResult& R = team_[size_t(u)];
-      ap += R.ap, aw += R.aw, over_p += R.over_p, over_w += R.over_w;
+      ap += R.ap, aw += R.aw, over_p += R.over_p, over_w += R.over_w, slack = std::max(slack, R.slack);
     }
+    assert(!clears || over_p + over_w == 0);  // the overlap bound is sound
     slot_cur_valid_ = true;  // pair_forces refreshed ci, cj
     active_pairs_ = ap, active_walls_ = aw;
     if (over_p > 0) overlap_error(false);
@@ -1751,6 +1804,10 @@ class SimulationT final : public Simulation {
     times_.gather += std::chrono::duration<double>(gather_end_ - t1).count();
     finish_motion(team, M);
     times_.integrate += secs(gather_end_);
+    double step2 = 0;
+    for (int u = 0; u < team; ++u) step2 = std::max(step2, team_[size_t(u)].acc.step2);
+    bound_slack_ = slack, bound_step2_ = step2, bound_valid_ = true;
+    if (backed_up_) std::vector<History>().swap(sl_.old_hist);  // held only while it may be needed
   }
 
   SceneSpec spec_;
@@ -1807,6 +1864,14 @@ class SimulationT final : public Simulation {
   std::vector<uint32_t> cur_;            // by row: store index now (kDead if removed)
   double max_disp2_ = 0;                 // this step's largest squared displacement since the build
   bool nb_valid_ = false, cur_valid_ = false;
+  // The overlap bound (overlap_bound_clears): the last completed step's largest overlap -
+  // limit (m, with the pairs out of range), its largest squared step |v dt|^2, the smallest
+  // radius (recomputed when the bound was not valid; removals only raise the true one).
+  double bound_slack_ = 0, bound_step2_ = 0, rmin_ = 0, coord_max_ = 0;  // coord_max_: of the domain
+  bool bound_valid_ = false;     // since the last completed step, no particles_mut, no wall switched on
+  bool backed_up_ = false;       // this step copied the history to old_hist first
+  bool pairs_ran_ = false;       // this step's pair loop started
+  bool history_advanced_ = false;  // a failed step left the contacts' history advanced (until an import)
   bool slot_cur_valid_ = false;          // the slots' ci, cj are cur_ of their rows
   bool planar_clean_ = false;            // quasi-2D: f_z, t_x, t_y zero, v_z, w_x, w_y finite
   double pos_lo_[3] = {0, 0, 0};         // position_lower_bound, per axis (the first Dim)

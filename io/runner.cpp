@@ -104,6 +104,11 @@ static std::string write_diagnostic(RunContext& ctx, const Simulation& sim) {
     ctx.log->error("no diagnostic checkpoint: the state holds non-finite values");
     return "";
   }
+  if (!sim.last_step_history_kept()) {
+    ctx.log->error("no diagnostic checkpoint: the failed step had already advanced the contacts' "
+                   "history in place (a non-finite force on a step the overlap bound cleared)");
+    return "";
+  }
   try {
     const std::string path =
         write_checkpoint((fs::path(ctx.dir) / "blowup").string(), sim, ctx.rc, ctx.recorders, 1);
@@ -127,7 +132,8 @@ std::string phase_times_json(const PhaseTimes& p, int indent) {
       .integer("neighbour_list_builds", int64_t(p.neighbour_builds))
       .integer("fewer_thread_steps", int64_t(p.fewer_thread_steps))
       .integer("counting_sorts", int64_t(p.counting_sorts))
-      .integer("few_mover_sorts", int64_t(p.few_mover_sorts));
+      .integer("few_mover_sorts", int64_t(p.few_mover_sorts))
+      .integer("history_copies", int64_t(p.history_copies));
   return ph.dump(indent);
 }
 

@@ -648,6 +648,9 @@ TEST(History, FailedStepLeavesTheLastCompletedContactState) {
       auto sim = make_simulation(rc.scene);
       sim->run(20000, {});
       ASSERT_GT(sim->pair_contact_count(), 200u);
+      // Settling, the overlap bound cleared every step that kept its list: none copied the
+      // history first.
+      EXPECT_EQ(sim->phase_times().history_copies, 0u) << what;
       // The first particle with 4 contacts is driven into one of them at 0.3 of its radius
       // per step; the step after next finds the overlap beyond max_overlap_fraction = 0.1.
       const ContactState first = sim->export_contacts(false);
@@ -674,9 +677,13 @@ TEST(History, FailedStepLeavesTheLastCompletedContactState) {
         return x;
       };
       const std::vector<double> x = by_id(sim->particles());
-      const uint64_t builds = sim->phase_times().neighbour_builds;
+      const uint64_t builds = sim->phase_times().neighbour_builds, copies = sim->phase_times().history_copies;
       EXPECT_THROW(sim->run(1, {}), RunError);
-      EXPECT_EQ(sim->phase_times().neighbour_builds, builds + (skin < 1.0 || imported ? 1 : 0)) << what;
+      const bool rebuilt = skin < 1.0 || imported;
+      EXPECT_EQ(sim->phase_times().neighbour_builds, builds + (rebuilt ? 1 : 0)) << what;
+      // A step 0.3 radius long is past the bound: without a rebuild it copied the history.
+      EXPECT_EQ(sim->phase_times().history_copies, copies + (rebuilt ? 0 : 1)) << what;
+      EXPECT_TRUE(sim->last_step_history_kept()) << what;
       EXPECT_EQ(by_id(sim->particles()), x) << "a failed step moved particles, " << what;
       for (bool w : {false, true}) {
         const ContactState& before = w ? walls : pairs;

@@ -124,7 +124,7 @@ void expect_forms_agree(Form form, unsigned seed, Make make, Grid grid_of, Same 
           auto a = make(n, seed + unsigned(flags)), c = a;
           const ScanGrid Ga = grid_of(a, flags & 1, flags & 2), Gc = grid_of(c, flags & 1, flags & 2);
           constexpr double inf = std::numeric_limits<double>::infinity();
-          IntegrateAcc Aa{n, n, 0, 0.0, {inf, inf, inf}}, Ac = Aa;
+          IntegrateAcc Aa{n, n, 0, 0.0, {inf, inf, inf}, 0.0}, Ac = Aa;
           run_form<Dim>(form, a.fields(), P, Ga, b, e, Aa);
           for (long p = b; p < e; ++p) integrate_one<Dim>(c.fields(), P, Gc, p, false, Ac);
           SCOPED_TRACE(::testing::Message() << "beta " << P.beta << " absolute " << P.absolute
@@ -135,6 +135,8 @@ void expect_forms_agree(Form form, unsigned seed, Make make, Grid grid_of, Same 
           EXPECT_EQ(Aa.changed, Ac.changed);
           EXPECT_EQ(std::memcmp(&Aa.d2, &Ac.d2, sizeof(double)), 0) << Aa.d2 << " vs " << Ac.d2;
           for (int d = 0; d < Dim; ++d) EXPECT_EQ(Aa.lo[d], Ac.lo[d]) << d;
+          EXPECT_EQ(std::memcmp(&Aa.step2, &Ac.step2, sizeof(double)), 0) << Aa.step2 << " vs " << Ac.step2;
+          EXPECT_GT(Ac.step2, 0.0);
           ++cases;
         }
   EXPECT_EQ(cases, 3 * 4 * 2 * 5);
@@ -160,6 +162,35 @@ TEST(Integrate, DispatchedFormMatchesTheScalarFormBitForBit) {
   expect_forms_agree<2>(Form::Block, 7u, make_state, grid, same_state);
 }
 
+// step2, which bounds the next step's overlaps (the engine's overlap bound), is the largest
+// |v dt|^2 of the new velocities, in every form; a fast particle in any lane or the tail.
+TEST(Integrate, EveryFormFindsTheLargestStep) {
+  const long n = 67;
+  const MotionParams P{1.6446e-7, 0.0, false};
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  int forms = 0;
+  for (Form form : {Form::TwoLanes, Form::EightLanes, Form::Block}) {
+    if (!form_missing(form).empty()) continue;
+    ++forms;
+    for (long fast : {0L, 9L, 42L, 66L}) {
+      State s = make_state(n, 11u);
+      s.vy[size_t(fast)] = -3.0;  // m/s: the largest
+      const ScanGrid G = grid(s, false, false);
+      IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}, 0.0};
+      run_form<2>(form, s.fields(), P, G, 0, n, A);
+      double want = 0;
+      long at = -1;
+      for (long p = 0; p < n; ++p) {
+        const double sx = s.vx[size_t(p)] * P.dt, sy = s.vy[size_t(p)] * P.dt, s2 = sx * sx + sy * sy;
+        if (s2 > want) want = s2, at = p;
+      }
+      EXPECT_EQ(at, fast);
+      EXPECT_EQ(A.step2, want) << "form " << int(form) << ", fast particle " << fast;
+    }
+  }
+  EXPECT_GE(forms, 1);
+}
+
 // changed: 0 when every cell is as before, 1 when a single one differs, in any lane of the
 // two- and eight-lane forms and in the tail.
 TEST(Integrate, EveryFormNotesASingleChangedCell) {
@@ -171,7 +202,7 @@ TEST(Integrate, EveryFormNotesASingleChangedCell) {
   State ref = base;  // the new cells, by the one-particle form
   {
     const ScanGrid G = grid(ref, false, false);
-    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+    IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}, 0.0};
     for (long p = 0; p < n; ++p) integrate_one<2>(ref.fields(), P, G, p, false, A);
   }
   int forms = 0;
@@ -183,7 +214,7 @@ TEST(Integrate, EveryFormNotesASingleChangedCell) {
       s.old = ref.cell;
       if (flip >= 0) s.old[size_t(flip)] += 1;
       const ScanGrid G = grid(s, false, true);
-      IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+      IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}, 0.0};
       run_form<2>(form, s.fields(), P, G, 0, n, A);
       EXPECT_EQ(A.changed, flip >= 0 ? 1 : 0) << "form " << int(form) << ", flipped " << flip;
       EXPECT_EQ(s.cell, ref.cell);
@@ -202,7 +233,7 @@ TEST(Integrate, ScanFindsTheFirstBadParticleAndTheFaceCells) {
   State s = make_state(n, 3u);
   const ScanGrid G = grid(s, true, true);
   constexpr double inf = std::numeric_limits<double>::infinity();
-  IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}};
+  IntegrateAcc A{n, n, 0, 0.0, {inf, inf, inf}, 0.0};
   integrate_block<2>(s.fields(), MotionParams{1e-6, 0.0, false}, G, 0, n, false, A);
   EXPECT_EQ(A.bad, 20);   // NaN f_y (index 31 has the infinite torque)
   EXPECT_EQ(A.sbad, 10);  // x < lo (20's NaN position comes later)
@@ -301,7 +332,7 @@ TEST(Integrate, Dispatched3DFormMatchesTheScalarFormAndFindsTheEdgeCases) {
   State3 s = make_state3(64, 3u);
   const ScanGrid G = grid3(s, true, true);
   constexpr double inf = std::numeric_limits<double>::infinity();
-  IntegrateAcc A{64, 64, 0, 0.0, {inf, inf, inf}};
+  IntegrateAcc A{64, 64, 0, 0.0, {inf, inf, inf}, 0.0};
   integrate_block<3>(s.fields(), MotionParams{1e-6, 0.0, false}, G, 0, 64, false, A);
   EXPECT_EQ(A.bad, 20);   // NaN f_z (31 and 33 have infinite torques)
   EXPECT_EQ(A.sbad, 10);  // z < lo
