@@ -1807,7 +1807,9 @@ class SimulationT final : public Simulation {
     double step2 = 0;
     for (int u = 0; u < team; ++u) step2 = std::max(step2, team_[size_t(u)].acc.step2);
     bound_slack_ = slack, bound_step2_ = step2, bound_valid_ = true;
-    if (backed_up_) std::vector<History>().swap(sl_.old_hist);  // held only while it may be needed
+    // The copy's buffer is kept through a run of steps that copy, and freed by the first that
+    // does not.
+    if (!backed_up_ && !sl_.old_hist.empty()) std::vector<History>().swap(sl_.old_hist);
   }
 
   SceneSpec spec_;
