@@ -1058,7 +1058,7 @@ RunOutcome resume_run(const std::string& run_dir, const ResumeOptions& opt) {
   ro.console = opt.console;
   ro.threads = threads;
   ro.steps = int64_t(total);
-  RunContext ctx{rc, ro, run_dir, log, *sim, recorders, total, omp_get_max_threads()};
+  RunContext ctx{rc, ro, run_dir, log, *sim, recorders, total, omp_get_max_threads(), true};
   return drive(ctx);
 }
 

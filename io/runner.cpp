@@ -150,12 +150,15 @@ RunOutcome drive(RunContext& ctx) {
             rc.scene.dim, sim.law_name(), ctx.threads, integration_lanes());
   log->info("dt = {:.6g} s = {:.5f} x Rayleigh critical step {:.6g} s", rc.scene.dt,
             rc.dt_fraction, rc.rayleigh_dt);
-  // Resuming a run that its recorders already ended (empty, jammed, settled: its final
-  // checkpoint) steps no further; one more step would change its state and outputs. If its
+  // Resuming a run that already ended -- its recorders ended it (empty, jammed, settled) or it
+  // is at its end step -- steps no further and writes no checkpoint (one more step would change
+  // its state and outputs; a run of no steps would replace its summary's timings). If its
   // summary.json is that state's, nothing is written at all.
   std::string ended_by;
   for (const auto& r : ctx.recorders)
     if (ended_by.empty() && r->ended()) ended_by = r->stop_reason();
+  if (ended_by.empty() && ctx.resumed && sim.step() >= total)
+    ended_by = total != rc.steps ? "step_limit" : "completed";
   if (!ended_by.empty()) {
     const std::string digest = state_digest(sim);
     std::ifstream in(dir / "summary.json");

@@ -51,6 +51,7 @@ struct RunContext {
   std::vector<std::unique_ptr<Recorder>>& recorders;
   uint64_t total = 0;
   int threads = 1;
+  bool resumed = false;  // from a checkpoint (resume_run)
 };
 RunOutcome drive(RunContext& ctx);
 

@@ -16,6 +16,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -685,6 +686,27 @@ TEST(CheckpointDamage, ChangedDataFailsTheDatasetChecksum) {
     H5Dclose(ds);
   });
   EXPECT_HAS(error_of([&] { (void)io::read_checkpoint(p.string()); }), "dataset checksum mismatch");
+}
+
+// Resuming a run already at its end step runs nothing and writes nothing: its checkpoint and
+// its summary (with the run's timings) stay byte for byte.
+TEST(Checkpoint, ResumingARunAtItsEndStepWritesNothing) {
+  const fs::path d = fresh_dir("atend");
+  const auto done = run_inproc(hertz_md(400), d, 400, 1);
+  ASSERT_EQ(done.exit_reason, "completed");
+  auto files = [&] {  // every file but run.log, by path
+    std::map<std::string, std::string> m;
+    for (const auto& e : fs::recursive_directory_iterator(d))
+      if (e.is_regular_file() && e.path().filename() != "run.log") m[e.path().string()] = read_text(e.path());
+    return m;
+  };
+  const auto before = files();
+  const auto again = resume_inproc(d, 400, 2);
+  EXPECT_EQ(again.steps, 400u);
+  EXPECT_EQ(again.exit_reason, "completed");
+  EXPECT_EQ(again.state_digest, done.state_digest);
+  EXPECT_TRUE(files() == before) << "a resume at the end step changed the run's files";
+  EXPECT_HAS(read_text(d / "run.log"), "no step left to run");
 }
 
 TEST(CheckpointDamage, ConfigHashMismatchAndLawMismatchAreRefused) {
