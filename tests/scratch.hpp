@@ -5,6 +5,9 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
 #include <string>
 #include <system_error>
 #include <vector>
@@ -36,6 +39,19 @@ inline std::filesystem::path scratch_dir(const std::string& prefix, const std::s
   std::filesystem::remove_all(d);
   made_dirs().push_back(d);
   return d;
+}
+
+// Every file under dir but run.log (which a resume appends to), by path: its bytes.
+inline std::map<std::string, std::string> files_but_log(const std::filesystem::path& dir) {
+  std::map<std::string, std::string> m;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir))
+    if (e.is_regular_file() && e.path().filename() != "run.log") {
+      std::ifstream in(e.path(), std::ios::binary);
+      std::stringstream ss;
+      ss << in.rdbuf();
+      m[e.path().string()] = ss.str();
+    }
+  return m;
 }
 
 }  // namespace granaria::testing_scratch

@@ -694,12 +694,7 @@ TEST(Checkpoint, ResumingARunAtItsEndStepWritesNothing) {
   const fs::path d = fresh_dir("atend");
   const auto done = run_inproc(hertz_md(400), d, 400, 1);
   ASSERT_EQ(done.exit_reason, "completed");
-  auto files = [&] {  // every file but run.log, by path
-    std::map<std::string, std::string> m;
-    for (const auto& e : fs::recursive_directory_iterator(d))
-      if (e.is_regular_file() && e.path().filename() != "run.log") m[e.path().string()] = read_text(e.path());
-    return m;
-  };
+  auto files = [&] { return testing_scratch::files_but_log(d); };
   const auto before = files();
   const auto again = resume_inproc(d, 400, 2);
   EXPECT_EQ(again.steps, 400u);

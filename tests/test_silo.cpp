@@ -321,12 +321,7 @@ TEST(Silo, ResumingAnEndedDischargeStepsNoFurther) {
                          " > /dev/null 2>&1").c_str()), 0);
   const std::string summary = slurp(base / "out" / "summary.json");
   ASSERT_EQ(json_value(summary, "exit_reason"), "empty");
-  auto files = [&] {  // every file but run.log, by path
-    std::map<std::string, std::string> m;
-    for (const auto& e : fs::recursive_directory_iterator(out))
-      if (e.is_regular_file() && e.path().filename() != "run.log") m[e.path().string()] = slurp(e.path());
-    return m;
-  };
+  auto files = [&] { return testing_scratch::files_but_log(out); };
   const auto before = files();
   ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
   EXPECT_TRUE(files() == before) << "a resume of the ended run changed its files";
