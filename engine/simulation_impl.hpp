@@ -1558,12 +1558,18 @@ class SimulationT final : public Simulation {
     // In 3D a slot out of range is read as this +0: its own fc is stale and, in a large store,
     // out of cache (the 500,000 gas: gather + integrate 34.4 -> 28.6-30.1 ns a particle-step).
     // It is selected by a mask, not a branch (which mispredicts: 58% of a settled bed's slots
-    // are live): the 5,000 bed's gather 43 -> 26 ns a particle-step at 1 thread.
+    // are live): the 5,000 bed's gather 43 -> 26 ns a particle-step at 1 thread. The mask is
+    // hidden from the optimiser: seeing a select between two addresses, GCC had turned it back
+    // into a branch on live[s] (the 5,000 bed's gather was 50-55 ns again, 26-31 with it hidden).
     static constexpr SlotForce zero_fc{};
     auto slot_fc = [&](uint32_t s) -> const SlotForce* {
       if constexpr (Dim == 2) return sfc + s;
       const uintptr_t at = reinterpret_cast<uintptr_t>(sfc + s), z = reinterpret_cast<uintptr_t>(&zero_fc);
-      return reinterpret_cast<const SlotForce*>(z ^ ((z ^ at) & (uintptr_t(0) - uintptr_t(live[s] != 0))));
+      uintptr_t mask = uintptr_t(0) - uintptr_t(live[s] != 0);
+#if defined(__GNUC__)
+      asm("" : "+r"(mask));
+#endif
+      return reinterpret_cast<const SlotForce*>(z ^ ((z ^ at) & mask));
     };
     const int tn = touch_team_;
     const bool far = Dim == 3 && size_t(n) >= spec_.far_prefetch_particles;
