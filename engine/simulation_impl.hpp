@@ -1620,12 +1620,19 @@ class SimulationT final : public Simulation {
       // in the discharge, 98% late). j's side adds -f, negated by its sign bit (exact).
       const uint32_t row = row_of[p];
       if constexpr (Dim == 3)
-        if (far) {  // a later row's entries, then its forces in range (touch0, touch1 only: a hint)
+        if (far) {  // a later row's entries, then its slots' forces (touch0, touch1 only: a hint)
+          // Every slot's, in range or not: the address then waits on no load of live[s]; and
+          // both of its lines, since a 48-byte SlotForce straddles two in half the slots (the
+          // 500,000 bed at 2 threads: gather 34.7 -> 27.2 ns a particle-step; only the slots
+          // in range, both lines: 28.3).
           if (p + 2 * kGatherAhead < e) __builtin_prefetch(gl + gs[row_of[p + 2 * kGatherAhead]]);
           if (p + kGatherAhead < e) {
             const uint32_t q = row_of[p + kGatherAhead];
             if (touch0[q] | touch1[q])
-              for (uint32_t k = gs[q]; k < gs[q + 1]; ++k) __builtin_prefetch(slot_fc(gl[k] >> 1));
+              for (uint32_t k = gs[q]; k < gs[q + 1]; ++k) {
+                const char* a = reinterpret_cast<const char*>(sfc + (gl[k] >> 1));
+                __builtin_prefetch(a), __builtin_prefetch(a + sizeof(SlotForce) - 1);
+              }
           }
         }
       bool any = touch0[row] | touch1[row];
