@@ -1623,8 +1623,8 @@ class SimulationT final : public Simulation {
         if (far) {  // a later row's entries, then its slots' forces (touch0, touch1 only: a hint)
           // Every slot's, in range or not: the address then waits on no load of live[s]; and
           // both of its lines, since a 48-byte SlotForce straddles two in half the slots (the
-          // 500,000 bed at 2 threads: gather 34.7 -> 27.2 ns a particle-step; only the slots
-          // in range, both lines: 28.3).
+          // 500,000 bed at 2 threads: gather 34.7 -> 27.2 ns a particle-step; in another
+          // interleaved pair, both lines of the slots in range only: 28.3 against 24.9).
           if (p + 2 * kGatherAhead < e) __builtin_prefetch(gl + gs[row_of[p + 2 * kGatherAhead]]);
           if (p + kGatherAhead < e) {
             const uint32_t q = row_of[p + kGatherAhead];
