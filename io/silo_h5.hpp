@@ -8,6 +8,10 @@
 
 namespace granaria::io::h5 {
 void check(herr_t e, const std::string& what);
+// Files, groups and datasets without HDF5's object timestamps (on by default): the same state
+// then writes the same bytes, so a rewritten packing or snapshot compares equal to the first.
+hid_t create_file(const std::string& path);
+hid_t create_group(hid_t loc, const std::string& name);
 void attr_str(hid_t loc, const std::string& name, const std::string& v);
 void attr_num(hid_t loc, const std::string& name, double v);
 std::string read_attr_str(hid_t loc, const std::string& name);

@@ -21,6 +21,29 @@ void check(herr_t e, const std::string& what) {
   if (e < 0) throw InputError("HDF5: " + what + " failed");
 }
 
+namespace {
+hid_t untimed(hid_t cls) {
+  const hid_t pl = H5Pcreate(cls);
+  check(pl, "H5Pcreate");
+  check(H5Pset_obj_track_times(pl, 0), "H5Pset_obj_track_times");
+  return pl;
+}
+}  // namespace
+
+hid_t create_file(const std::string& path) {
+  const hid_t fcpl = untimed(H5P_FILE_CREATE);  // the root group's times
+  const hid_t f = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl, H5P_DEFAULT);
+  H5Pclose(fcpl);
+  return f;
+}
+hid_t create_group(hid_t loc, const std::string& name) {
+  const hid_t gcpl = untimed(H5P_GROUP_CREATE);
+  const hid_t g = H5Gcreate2(loc, name.c_str(), H5P_DEFAULT, gcpl, H5P_DEFAULT);
+  H5Pclose(gcpl);
+  if (g < 0) throw InputError("HDF5: cannot create group " + name);
+  return g;
+}
+
 void attr_str(hid_t loc, const std::string& name, const std::string& v) {
   hid_t t = H5Tcopy(H5T_C_S1);
   H5Tset_size(t, std::max<size_t>(1, v.size()));
@@ -66,7 +89,9 @@ template <class T>
 void write(hid_t loc, const std::string& name, const T* data, size_t rows, size_t cols) {
   hsize_t dims[2] = {rows, cols};
   hid_t sp = H5Screate_simple(cols > 1 ? 2 : 1, dims, nullptr);
-  hid_t d = H5Dcreate2(loc, name.c_str(), native<T>(), sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  const hid_t dcpl = untimed(H5P_DATASET_CREATE);
+  hid_t d = H5Dcreate2(loc, name.c_str(), native<T>(), sp, H5P_DEFAULT, dcpl, H5P_DEFAULT);
+  H5Pclose(dcpl);
   if (d < 0) throw InputError("HDF5: cannot create dataset " + name);
   if (rows * cols > 0) check(H5Dwrite(d, native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, data), "write " + name);
   H5Dclose(d), H5Sclose(sp);
@@ -153,7 +178,7 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
   std::iota(order.begin(), order.end(), size_t(0));
   std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return P.id[a] < P.id[b]; });
   const std::string tmp = path + ".tmp";
-  hid_t f = H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  hid_t f = h5::create_file(tmp);
   if (f < 0) throw InputError("cannot create packing file " + tmp);
   h5::attr_str(f, "format", "granaria-packing");
   h5::attr_num(f, "version", 1);
@@ -162,7 +187,7 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
   h5::attr_num(f, "time", sim.time());
   h5::attr_num(f, "bed_height_m", bed_height_m);
   h5::attr_str(f, "contact_law", sim.law_name());
-  hid_t g = H5Gcreate2(f, "particles", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  hid_t g = h5::create_group(f, "particles");
   auto put = [&](const char* name, const auto& v) {
     using T = typename std::decay_t<decltype(v)>::value_type;
     std::vector<T> o(order.size());
@@ -174,11 +199,11 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
   put("wx", P.wx), put("wy", P.wy), put("wz", P.wz);
   put("radius", P.radius), put("group", P.group), put("material", P.material);
   H5Gclose(g);
-  hid_t c = H5Gcreate2(f, "contacts", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-  hid_t cp = H5Gcreate2(c, "pairs", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  hid_t c = h5::create_group(f, "contacts");
+  hid_t cp = h5::create_group(c, "pairs");
   write_contacts(cp, sim.export_contacts(false));
   H5Gclose(cp);
-  hid_t cw = H5Gcreate2(c, "walls", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  hid_t cw = h5::create_group(c, "walls");
   write_contacts(cw, sim.export_contacts(true));
   H5Gclose(cw), H5Gclose(c);
   H5Fclose(f);

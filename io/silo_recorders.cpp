@@ -77,7 +77,7 @@ void write_snapshot_h5(const std::string& path, const Simulation& sim,
     layer[k] = P.id[k] < layer_by_id.size() ? int32_t(layer_by_id[P.id[k]]) : -1;
   }
   const std::string tmp = path + ".tmp";
-  hid_t f = H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  hid_t f = h5::create_file(tmp);
   if (f < 0) throw InputError("cannot create snapshot " + tmp);
   h5::attr_num(f, "time", sim.time());
   h5::attr_num(f, "step", double(sim.step()));

@@ -327,18 +327,49 @@ TEST(Silo, ResumingAnEndedDischargeStepsNoFurther) {
   EXPECT_TRUE(files() == before) << "a resume of the ended run changed its files";
   EXPECT_NE(slurp(base / "out" / "run.log").find("no step left to run"), std::string::npos);
   fs::remove(base / "out" / "summary.json");
+  ::usleep(1100000);  // HDF5's object timestamps (which the outputs leave off) count seconds
   ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
   const std::string again = slurp(base / "out" / "summary.json");
   EXPECT_EQ(json_value(again, "exit_reason"), "empty");
   EXPECT_EQ(json_value(again, "steps"), json_value(summary, "steps"));
   EXPECT_EQ(json_value(again, "state_digest"), json_value(summary, "state_digest"));
-  // The recorders' files are written again (the same records); the checkpoints are untouched.
+  // The recorders' files are written again, byte for byte (the snapshots' .h5 too); the
+  // checkpoints are untouched.
   const auto after = files();
   EXPECT_EQ(after.size(), before.size());
   for (const auto& [path, text] : before) {
-    const fs::path f(path);
-    if (f.extension() == ".csv" || f.parent_path().filename() == "checkpoints") {
-      EXPECT_TRUE(after.count(path) && after.at(path) == text) << path;
+    if (fs::path(path).filename() != "summary.json") {
+      EXPECT_TRUE(after.count(path) && after.at(path) == text) << path << " changed";
+    }
+  }
+}
+
+// A fill that settled, resumed after its summary.json was lost (a crash between the last
+// checkpoint and the summary): no step runs, and every file but the summary keeps its bytes --
+// the settled packing is the same state, so it must not be written again differently.
+TEST(Silo, ResumingASettledFillWithoutSummaryKeepsItsPackingBytes) {
+  const fs::path base = testing_scratch::scratch_dir("granaria_test_silo_settled");
+  fs::create_directories(base);
+  std::ofstream(base / "fill.toml") << silo_config(kWide, kFill, kSettle, 40000, 2000.0);
+  const std::string bin = GRANARIA_BINARY, out = (base / "out").string();
+  ASSERT_EQ(std::system((bin + " run " + (base / "fill.toml").string() + " --out " + out +
+                         " > /dev/null 2>&1").c_str()), 0);
+  const std::string summary = slurp(base / "out" / "summary.json");
+  ASSERT_EQ(json_value(summary, "exit_reason"), "settled");
+  const auto before = testing_scratch::files_but_log(out);
+  ASSERT_TRUE(before.count((base / "out" / "packing.h5").string()));
+  fs::remove(base / "out" / "summary.json");
+  ::usleep(1100000);  // HDF5's object timestamps (which the outputs leave off) count seconds
+  ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
+  const std::string again = slurp(base / "out" / "summary.json");
+  EXPECT_EQ(json_value(again, "exit_reason"), "settled");
+  EXPECT_EQ(json_value(again, "steps"), json_value(summary, "steps"));
+  EXPECT_EQ(json_value(again, "state_digest"), json_value(summary, "state_digest"));
+  const auto after = testing_scratch::files_but_log(out);
+  EXPECT_EQ(after.size(), before.size());
+  for (const auto& [path, bytes] : before) {
+    if (fs::path(path).filename() != "summary.json") {
+      EXPECT_TRUE(after.count(path) && after.at(path) == bytes) << path << " changed";
     }
   }
 }
