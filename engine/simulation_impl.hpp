@@ -1439,13 +1439,26 @@ class SimulationT final : public Simulation {
     }
     const double gain = e.mechanical() - low->mechanical;
     if (!(gain > spec_.max_energy_gain_fraction * scale) && std::isfinite(e.mechanical())) return;
+    std::ostringstream m;
+    if (!std::isfinite(e.mechanical())) {  // name the particle (lowest id) or the contacts
+      m.precision(9);
+      m << "mechanical energy is not finite at step " << step_ << " (kinetic " << e.kinetic
+        << " J, gravitational " << e.gravity << " J, contact " << e.contacts << " J)";
+      size_t bad = st_.size();
+      for (size_t p = 0; p < st_.size(); ++p)
+        if (!std::isfinite(kinetic_energy(p)) && (bad == st_.size() || st_.id[p] < st_.id[bad])) bad = p;
+      if (bad < st_.size())
+        m << ": particle id " << st_.id[bad] << " has velocity (" << st_.vx[bad] << ", " << st_.vy[bad]
+          << ", " << st_.vz[bad] << ") m/s and spin (" << st_.wx[bad] << ", " << st_.wy[bad] << ", "
+          << st_.wz[bad] << ") rad/s";
+      throw RunError(m.str());
+    }
     size_t fast = 0;  // the fastest particle, to name one
     double v2max = -1;
     for (size_t p = 0; p < st_.size(); ++p) {
       const double v2 = st_.vx[p] * st_.vx[p] + st_.vy[p] * st_.vy[p] + st_.vz[p] * st_.vz[p];
       if (v2 > v2max) v2max = v2, fast = p;
     }
-    std::ostringstream m;
     m.precision(6);
     m << "mechanical energy (kinetic + gravitational + contact) rose by " << gain << " J = "
       << (scale > 0 ? gain / scale : 0.0) << " x the active energy " << scale << " J between step "

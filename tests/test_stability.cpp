@@ -481,6 +481,34 @@ TEST(Stability, EnergyGuardStopsAnImpactThatGainsEnergyAndIsSilentOtherwise) {
   EXPECT_GE(shown, 5);  // observed: all six laws gain energy without tripping the overlap guard
 }
 
+// A finite but huge spin (1e200 rad/s: I w^2 overflows) on one of two touching spheres. M&D
+// caps the contact's tangential force at mu N, so the step itself stays finite; the energy guard
+// then names the particle whose energy is not finite, instead of a gain of -nan J.
+TEST(Stability, EnergyGuardNamesTheParticleWhoseEnergyIsNotFinite) {
+  OneThread one;
+  SceneSpec s;
+  s.dim = 3;
+  s.gravity = Vec3::Zero();
+  s.materials = {kHard};
+  s.normal_law = "hertz", s.tangential_law = "mindlin_deresiewicz";
+  const double R = 1e-3;
+  s.dt = 0.1 * physics::rayleigh_time_step(kHard, R);
+  s.particles.push_back({Vec3(-R, 0, 0), Vec3::Zero(), Vec3::Zero(), R, 0, 0});
+  s.particles.push_back({Vec3(R - 1e-7, 0, 0), Vec3::Zero(), Vec3(0, 0, 1e200), R, 0, 0});
+  s.lo = Vec3(-6 * R, -6 * R, -6 * R), s.hi = Vec3(6 * R, 6 * R, 6 * R);
+  auto sim = make_simulation(s);
+  std::string error;
+  try {
+    sim->run(200, {});
+  } catch (const RunError& e) {
+    error = e.what();
+  }
+  EXPECT_NE(error.find("mechanical energy is not finite at step 1 "), std::string::npos) << error;
+  EXPECT_NE(error.find("particle id 1 has velocity"), std::string::npos) << error;
+  EXPECT_NE(error.find("spin (0, 0, 1e+200) rad/s"), std::string::npos) << error;
+  EXPECT_EQ(error.find("nan"), std::string::npos) << error;
+}
+
 // ---- packings ----------------------------------------------------------------------------------
 
 TEST(Stability, SizeRatio10To1PackingSettlesBoundedForEveryLaw) {
