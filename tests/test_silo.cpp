@@ -308,6 +308,28 @@ TEST(Silo, ResumedDischargeRecordsTheSame) {
             json_value(slurp(base / "broken" / "summary.json"), "t_50"));
 }
 
+// The ended run in out, resumed after its summary.json was lost (a crash between the last
+// checkpoint and the summary): a summary of the same state, and every other file (the
+// recorders' outputs, written again, the HDF5 ones too; the checkpoints, untouched) keeps its
+// bytes. `before`: the run's files (files_but_log) before the summary was removed.
+static void expect_resume_without_summary_keeps_files(const std::string& out, const std::string& summary,
+                                                      const std::map<std::string, std::string>& before) {
+  fs::remove(fs::path(out) / "summary.json");
+  ::usleep(1100000);  // HDF5's object timestamps (which the outputs leave off) count seconds
+  const std::string bin = GRANARIA_BINARY;
+  ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
+  const std::string again = slurp(fs::path(out) / "summary.json");
+  for (const char* k : {"exit_reason", "steps", "state_digest"})
+    EXPECT_EQ(json_value(again, k), json_value(summary, k)) << k;
+  const auto after = testing_scratch::files_but_log(out);
+  EXPECT_EQ(after.size(), before.size());
+  for (const auto& [path, bytes] : before) {
+    if (fs::path(path).filename() != "summary.json") {
+      EXPECT_TRUE(after.count(path) && after.at(path) == bytes) << path << " changed";
+    }
+  }
+}
+
 // A discharge that ended (empty) and is resumed steps no further: one step more would change
 // its state, digest and files. Its checkpoints and outputs stay byte for byte; without its
 // summary.json the resume writes one for the same state, and still no checkpoint.
@@ -326,22 +348,7 @@ TEST(Silo, ResumingAnEndedDischargeStepsNoFurther) {
   ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
   EXPECT_TRUE(files() == before) << "a resume of the ended run changed its files";
   EXPECT_NE(slurp(base / "out" / "run.log").find("no step left to run"), std::string::npos);
-  fs::remove(base / "out" / "summary.json");
-  ::usleep(1100000);  // HDF5's object timestamps (which the outputs leave off) count seconds
-  ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
-  const std::string again = slurp(base / "out" / "summary.json");
-  EXPECT_EQ(json_value(again, "exit_reason"), "empty");
-  EXPECT_EQ(json_value(again, "steps"), json_value(summary, "steps"));
-  EXPECT_EQ(json_value(again, "state_digest"), json_value(summary, "state_digest"));
-  // The recorders' files are written again, byte for byte (the snapshots' .h5 too); the
-  // checkpoints are untouched.
-  const auto after = files();
-  EXPECT_EQ(after.size(), before.size());
-  for (const auto& [path, text] : before) {
-    if (fs::path(path).filename() != "summary.json") {
-      EXPECT_TRUE(after.count(path) && after.at(path) == text) << path << " changed";
-    }
-  }
+  expect_resume_without_summary_keeps_files(out, summary, before);
 }
 
 // A fill that settled, resumed after its summary.json was lost (a crash between the last
@@ -358,20 +365,7 @@ TEST(Silo, ResumingASettledFillWithoutSummaryKeepsItsPackingBytes) {
   ASSERT_EQ(json_value(summary, "exit_reason"), "settled");
   const auto before = testing_scratch::files_but_log(out);
   ASSERT_TRUE(before.count((base / "out" / "packing.h5").string()));
-  fs::remove(base / "out" / "summary.json");
-  ::usleep(1100000);  // HDF5's object timestamps (which the outputs leave off) count seconds
-  ASSERT_EQ(std::system((bin + " resume " + out + " > /dev/null 2>&1").c_str()), 0);
-  const std::string again = slurp(base / "out" / "summary.json");
-  EXPECT_EQ(json_value(again, "exit_reason"), "settled");
-  EXPECT_EQ(json_value(again, "steps"), json_value(summary, "steps"));
-  EXPECT_EQ(json_value(again, "state_digest"), json_value(summary, "state_digest"));
-  const auto after = testing_scratch::files_but_log(out);
-  EXPECT_EQ(after.size(), before.size());
-  for (const auto& [path, bytes] : before) {
-    if (fs::path(path).filename() != "summary.json") {
-      EXPECT_TRUE(after.count(path) && after.at(path) == bytes) << path << " changed";
-    }
-  }
+  expect_resume_without_summary_keeps_files(out, summary, before);
 }
 
 // A packing saved by an older engine lacks the history columns added since; the import starts
