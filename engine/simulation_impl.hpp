@@ -891,7 +891,8 @@ class SimulationT final : public Simulation {
   // overlap exceeds stability.max_overlap_fraction of the smaller radius, tested without a
   // division) are the thread's own counts (TeamResult).
   // In blocks of kBlock slots: first every slot's range test (branch-free: in range or not is
-  // close to random), then the geometry of those in range, then their laws' stages. Each
+  // close to random); then, over a span of kSpanBlocks blocks, the geometry of those in range,
+  // then their laws' stages. Each
   // geometry is a chain of a square root and divisions, as is each stage of a law; with one
   // stage of a block's contacts in one short loop the processor overlaps their chains instead
   // of waiting for each.
@@ -905,6 +906,10 @@ class SimulationT final : public Simulation {
   // other's, so a slower core costs its own share's lag, not the whole gap. Any split gives
   // the same bits (each slot writes only itself).
   static constexpr long kBlock = 16;
+  // pair_forces runs the laws' stages over spans of kSpanBlocks blocks (below).
+  static constexpr long kSpanBlocks = 8, kSpan = kSpanBlocks * kBlock;
+  // Thornton's peeled contacts go by octets only in a span with at least this many.
+  static constexpr int kMinPeeledLanes = 4;
   // In 3D, from spec_.far_prefetch_particles (75,000) on, the range test prefetches the
   // partners' positions kRangeAhead slots ahead and the gather a row's forces in range
   // kGatherAhead particles ahead (3D gas, 1 thread, per particle-step: 500,000 spheres forces
@@ -1102,21 +1107,32 @@ class SimulationT final : public Simulation {
     // 2% (HARD and ADHE at 1 thread). The threshold is the slot count measured when a slot
     // held two histories (session 18).
     const bool ahead = size_t(m) * (2 * sizeof(History) + sizeof(SlotForce)) > kPrefetchBytes;
-    uint32_t sels[2][kBlock + 8];  // + 8: range_octets stores eight entries at a time
-    double D2s[2][kBlock + 8];
+    // The laws run over spans of kSpanBlocks blocks (the last one of a thread may be shorter):
+    // a 16-slot block of the flowing silo holds about four contacts, so octets of one block's
+    // contacts ran half empty (JKR's Newton, M&D's step). A span fills them, and each stage's
+    // loop is longer.
+    uint32_t sels[2][kSpan + 8];  // + 8: range_octets stores eight entries at a time
+    double D2s[2][kSpan + 8];
     int cnts[2] = {0, 0};
-    // Chunks from pair_queue_ (split_work). The next block's range stage runs ahead,
-    // also across chunks: a chunk's last block claims the next chunk first.
-    auto chunk_slots = [&](long c, long& kb, long& ke) {
-      kb = pair_chunk_[size_t(c)] * kBlock, ke = std::min(m, pair_chunk_[size_t(c) + 1] * kBlock);
-    };
+    // Blocks from the chunks of pair_queue_ (split_work), in order. The next span's range
+    // stage runs ahead, also across chunks: a chunk's last block claims the next chunk first.
     long c = pair_queue_.next(t), kb = 0, kend = 0;
-    if (c >= 0) chunk_slots(c, kb, kend), cnts[0] = range_stage(kb, sels[0], D2s[0]);
-    for (int cur = 0; c >= 0; cur ^= 1) {
-      long nc = c, nkb = kb + kBlock, nkend = kend;
-      if (nkb >= kend && (nc = pair_queue_.next(t)) >= 0) chunk_slots(nc, nkb, nkend);
-      if (nc >= 0) {
-        cnts[cur ^ 1] = range_stage(nkb, sels[cur ^ 1], D2s[cur ^ 1]);
+    if (c >= 0) kb = pair_chunk_[size_t(c)] * kBlock, kend = std::min(m, pair_chunk_[size_t(c) + 1] * kBlock);
+    auto span_stage = [&](uint32_t* sel, double* D2) {
+      int n = 0;
+      for (long b = 0; b < kSpanBlocks && c >= 0; ++b) {
+        n += range_stage(kb, sel + n, D2 + n);
+        if ((kb += kBlock) >= kend && (c = pair_queue_.next(t)) >= 0)
+          kb = pair_chunk_[size_t(c)] * kBlock, kend = std::min(m, pair_chunk_[size_t(c) + 1] * kBlock);
+      }
+      return n;
+    };
+    bool staged = c >= 0;
+    if (staged) cnts[0] = span_stage(sels[0], D2s[0]);
+    for (int cur = 0; staged; cur ^= 1) {
+      staged = c >= 0;
+      if (staged) {
+        cnts[cur ^ 1] = span_stage(sels[cur ^ 1], D2s[cur ^ 1]);
         if (ahead) prefetch(sels[cur ^ 1], cnts[cur ^ 1]);
       }
       const uint32_t* __restrict sel = sels[cur];
@@ -1127,8 +1143,8 @@ class SimulationT final : public Simulation {
       union Geom {
         physics::ContactGeom g;
         Geom() {}
-      } G[kBlock];
-      size_t mat[kBlock];  // index into pp_params_
+      } G[kSpan];
+      size_t mat[kSpan];  // index into pp_params_
       for (int u = 0; u < cnt; ++u) {
         const uint32_t i = Ci[sel[u]], j = Cj[sel[u]];
         const double ri = Rad[i], rj = Rad[j];
@@ -1169,12 +1185,12 @@ class SimulationT final : public Simulation {
       union Normal {
         physics::NormalResult r;
         Normal() {}
-      } NR[kBlock];
+      } NR[kSpan];
       if constexpr (Law::solves) {
         // The normal law's root solves side by side (JkrNormal::newton_side_by_side).
-        double sC[kBlock], sq[kBlock], sx[kBlock];
-        int su[kBlock], ns = 0;
-        bool first[kBlock];
+        double sC[kSpan], sq[kSpan], sx[kSpan];
+        int su[kSpan], ns = 0;
+        bool first[kSpan];
         for (int u = 0; u < cnt; ++u) {
           const uint32_t s = sel[u];
           History& h = S.hist[s];
@@ -1197,7 +1213,7 @@ class SimulationT final : public Simulation {
           ::new (static_cast<void*>(&NR[u].r)) physics::NormalResult(Law::normal_stage(pp_params_[mat[u]], G[u].g, h));
         }
       }
-      double prep[kBlock];
+      double prep[kSpan];
       if constexpr (Law::prepares)
         for (int u = 0; u < cnt; ++u) prep[u] = Law::prepare_stage(pp_params_[mat[u]], G[u].g, NR[u].r, S.hist[sel[u]]);
       auto store = [&](int u, const physics::ContactForce& r) __attribute__((always_inline)) {
@@ -1219,31 +1235,51 @@ class SimulationT final : public Simulation {
       };
       bool by_octets = false;
 #if defined(GRANARIA_EIGHT_LANES)
-      // Quasi-2D M&D: eight contacts at a time on its common path (md_planar_octet), the
-      // others one at a time; the same bits.
-      if constexpr (Dim == 2 && std::is_same_v<typename Law::Tangential, physics::MindlinDeresiewicz>)
+      // Quasi-2D M&D steps eight at a time on their common path (md_planar_octet), the others
+      // one at a time; the same bits. M&D's active contacts, and Thornton's peeled ones: their
+      // step is M&D's with N + 2 Nc and prepare()'s radius (ThorntonAdhesiveTangential::compute;
+      // a_onset, which Thornton passes as 0, enters only a first loaded step, never an octet's).
+      // 80-93% of ADHE's contacts are peeled in its discharge, about 4% in the first steps from
+      // the settled bed, where octets of one or two lanes cost more than the scalar steps.
+      using Tang = typename Law::Tangential;
+      constexpr bool thornton = std::is_same_v<Tang, physics::ThorntonAdhesiveTangential>;
+      if constexpr (Dim == 2 && (std::is_same_v<Tang, physics::MindlinDeresiewicz> || thornton))
         if (octets) {
-          by_octets = true;
-          for (int u0 = 0; u0 < cnt; u0 += 8) {
-            const int nl = std::min(8, cnt - u0);
+          auto lane = [&](int u) {
+            if constexpr (thornton) return NR[u].r.active & (S.hist[sel[u]].tangential.peeled != 0);
+            else return NR[u].r.active;
+          };
+          int peeled = kMinPeeledLanes;
+          if constexpr (thornton) {
+            peeled = 0;
+            for (int u = 0; u < cnt; ++u) peeled += lane(u);
+          }
+          by_octets = peeled >= kMinPeeledLanes;
+          int lane_u[kSpan], nl = 0;  // the lanes' contacts; the others one at a time
+          for (int u = 0; by_octets && u < cnt; ++u) {
+            if (lane(u)) lane_u[nl++] = u;
+            else store(u, tangential(u));
+          }
+          for (int v0 = 0; v0 < nl; v0 += 8) {
+            const int nv = std::min(8, nl - v0);
             physics::MdOctet o;
-            unsigned lanes = 0;
             for (int l = 0; l < 8; ++l) {
-              if (l >= nl) {
+              if (l >= nv) {
                 physics::md_octet_empty(o, l);
                 continue;
               }
-              const int u = u0 + l;
+              const int u = lane_u[v0 + l];
               const physics::NormalResult& nr = NR[u].r;
               const physics::ContactGeom& g = G[u].g;
               const auto& tp = pp_params_[mat[u]].tangential;
-              lanes |= unsigned(nr.active) << l;
-              physics::md_octet_set(o, l, tp.Gstar, tp.mu, nr.N, nr.dN, nr.a, g.n, g.vt[0] * g.dt, g.vt[1] * g.dt,
+              double N = nr.N, a = nr.a;
+              if constexpr (thornton) N = nr.N + 2.0 * nr.Nc, a = prep[u];
+              physics::md_octet_set(o, l, tp.Gstar, tp.mu, N, nr.dN, a, g.n, g.vt[0] * g.dt, g.vt[1] * g.dt,
                                     S.hist[sel[u]].tangential.md);
             }
-            const unsigned done = physics::md_planar_octet(o, lanes);
-            for (int l = 0; l < nl; ++l) {
-              const int u = u0 + l;
+            const unsigned done = physics::md_planar_octet(o, (1u << nv) - 1);
+            for (int l = 0; l < nv; ++l) {
+              const int u = lane_u[v0 + l];
               if (!((done >> l) & 1)) {
                 store(u, tangential(u));
                 continue;
@@ -1258,7 +1294,6 @@ class SimulationT final : public Simulation {
 #endif
       if (!by_octets)
         for (int u = 0; u < cnt; ++u) store(u, tangential(u));
-      c = nc, kb = nkb, kend = nkend;
     }
   }
 

@@ -77,9 +77,10 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
   fs::remove_all(d);
 }
 
-// The eight-lane forms (the integration, the pair loop's range test, quasi-2D M&D and JKR's
-// Newton, where the CPU has AVX-512) and the narrower ones give the same state, in quasi-2D
-// (quick, hard, adhe) and in 3D with damping (hard3d); summary.json names the integration's form.
+// The eight-lane forms (the integration, the pair loop's range test, quasi-2D M&D, with
+// Thornton's peeled contacts, and JKR's Newton, where the CPU has AVX-512) and the narrower
+// ones give the same state, in quasi-2D (quick, hard, adhe) and in 3D with damping (hard3d);
+// summary.json names the integration's form.
 TEST(Cli, EightAndTwoLaneFormsGiveTheSameState) {
 #if defined(GRANARIA_EIGHT_LANES)
   if (!granaria::cpu_has_eight_lanes()) GTEST_SKIP() << "this CPU has no AVX-512F/VL or BMI2: no eight-lane forms";
@@ -88,7 +89,8 @@ TEST(Cli, EightAndTwoLaneFormsGiveTheSameState) {
 #endif
   const fs::path d = tmpdir("lanes");
   const std::string cfgs = std::string(GRANARIA_SOURCE_DIR) + "/configs/";
-  // quick and hard3d: the integration and range test; hard: M&D's octets; adhe: JKR's.
+  // quick and hard3d: the integration and range test; hard: M&D's octets; adhe: JKR's, and
+  // M&D's for Thornton's peeled contacts (a few spans of these 1,500 steps hold four or more).
   for (const auto& [cfg, steps] : {std::pair{quick, 2000}, std::pair{cfgs + "hard3d.toml", 300},
                                    std::pair{cfgs + "hard.toml", 1500}, std::pair{cfgs + "adhe.toml", 1500}}) {
     const std::string run = " run " + cfg + " --steps " + std::to_string(steps) + " --threads 2 --out ";

@@ -123,3 +123,88 @@ TEST(MdOctet, EightLaneStepEqualsThePlanarStepBitForBit) {
   GTEST_SKIP() << "not an x86-64 GCC build: no octet form";
 #endif
 }
+
+// Thornton's peeled contacts in the engine's octets (engine/simulation_impl.hpp, pair_forces):
+// md_planar_octet with N + 2 Nc and prepare()'s radius, a_onset 0, then force = T - N n, gives
+// ContactLaw<JkrNormal, ThorntonAdhesiveTangential>::compute's history and force bit for bit, on
+// contacts that bond, peel, slide, reverse, unload and break.
+TEST(MdOctet, ThorntonPeeledStepEqualsItsComputeBitForBit) {
+#if defined(GRANARIA_EIGHT_LANES)
+  if (!cpu_has_eight_lanes()) GTEST_SKIP() << "this CPU has no AVX-512F/VL or BMI2: no octet form to compare";
+  using Law = ContactLaw<JkrNormal, ThorntonAdhesiveTangential>;
+  Material m;  // paper Table 1, ADHE
+  m.density = 2650, m.youngs_modulus = 7e10, m.poisson_ratio = 0.25, m.surface_energy = 0.01;
+  const Law::Params P = Law::Params::from(mix(m, m, 0.35, 0.01));
+  constexpr int kC = 64;
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  struct Drive {
+    double mean, amp, w, phase, vt, period, phi;
+  };
+  std::vector<Drive> d(kC);
+  for (int c = 0; c < kC; ++c)  // amp > mean on every fifth: it unloads past alpha_f and breaks
+    d[size_t(c)] = {1.0 + 0.3 * u(rng), c % 5 == 0 ? 2.5 : 0.4 + 0.2 * u(rng), 0.01 * (1.0 + 0.5 * u(rng)),
+                    3.0 * u(rng), std::pow(10.0, -2.5 + 1.5 * (0.5 + 0.5 * u(rng))), double(40 + (c * 7) % 90),
+                    3.0 * u(rng)};
+  std::vector<Law::History> ha(kC), hb(kC);
+  const double Rstar = 1.5e-4, dt = 1e-7;
+  long done_lanes = 0, peeled_scalar = 0, breaks = 0;
+  for (int k = 0; k < 3000; ++k) {
+    for (int o0 = 0; o0 < kC; o0 += 8) {
+      MdOctet o;
+      ContactGeom g[8];
+      NormalResult nr[8];
+      double aprep[8];
+      unsigned lanes = 0;
+      for (int l = 0; l < 8; ++l) {
+        const size_t c = size_t(o0 + l);
+        Drive& q = d[c];
+        q.phi += 1e-3 * u(rng);
+        g[l].overlap = 2e-7 * (q.mean + q.amp * std::sin(q.w * k + q.phase)), g[l].Rstar = Rstar, g[l].dt = dt;
+        g[l].planar = true, g[l].n = Vec3(std::cos(q.phi), std::sin(q.phi), 0.0);
+        const double sgn = (long(k / q.period) % 2 == 0) ? 1.0 : -1.0;
+        g[l].vt = sgn * q.vt * (1.0 + 0.1 * u(rng)) * Vec3(-g[l].n[1], g[l].n[0], 0.0), g[l].vn = 0.0;
+        const bool was = hb[c].normal.bonded != 0;
+        nr[l] = Law::normal_stage(P, g[l], hb[c]);  // the engine's stages, as pair_forces runs them
+        breaks += was && !nr[l].active;
+        const double a = aprep[l] = Law::prepare_stage(P, g[l], nr[l], hb[c]);
+        const bool lane = nr[l].active && hb[c].tangential.peeled != 0 && (k + int(c)) % 13 != 0;
+        lanes |= unsigned(lane) << l;
+        md_octet_set(o, l, P.tangential.Gstar, P.tangential.mu, nr[l].N + 2.0 * nr[l].Nc, nr[l].dN, a, g[l].n,
+                     g[l].vt[0] * dt, g[l].vt[1] * dt, hb[c].tangential.md);
+      }
+      const unsigned done = md_planar_octet(o, lanes);
+      ASSERT_EQ(done & ~lanes, 0u);
+      for (int l = 0; l < 8; ++l) {
+        const size_t c = size_t(o0 + l);
+        const ContactForce fa = Law::compute(P, g[l], ha[c]);
+        ContactForce fb;
+        if ((done >> l) & 1) {
+          fb.active = true, fb.tang = md_octet_take(o, l, hb[c].tangential.md);
+          fb.force = fb.tang - nr[l].N * g[l].n;
+          ++done_lanes;
+        } else {
+          fb = Law::tangential_stage(P, g[l], nr[l], aprep[l], hb[c]);
+          peeled_scalar += nr[l].active && hb[c].tangential.peeled != 0;
+        }
+        ASSERT_EQ(fa.active, fb.active) << "contact " << c << " step " << k;
+        ASSERT_EQ(std::memcmp(fa.force.data(), fb.force.data(), sizeof(double) * 3), 0) << "contact " << c << " step " << k;
+        ASSERT_EQ(std::memcmp(fa.tang.data(), fb.tang.data(), sizeof(double) * 3), 0) << "contact " << c << " step " << k;
+        ASSERT_EQ(first_difference(ha[c].tangential.md, hb[c].tangential.md), "") << "contact " << c << " step " << k;
+        const double xa[3] = {ha[c].tangential.a_prev, ha[c].normal.N_prev, ha[c].normal.a_prev};
+        const double xb[3] = {hb[c].tangential.a_prev, hb[c].normal.N_prev, hb[c].normal.a_prev};
+        ASSERT_EQ(std::memcmp(xa, xb, sizeof xa), 0) << "contact " << c << " step " << k;
+        ASSERT_EQ(ha[c].tangential.peeled, hb[c].tangential.peeled);
+        ASSERT_EQ(ha[c].normal.bonded, hb[c].normal.bonded);
+      }
+    }
+  }
+  // What the comparison relies on: peeled contacts took the octet's path, some the scalar one
+  // (off the path, or not asked), and bonds broke and formed again.
+  EXPECT_GT(done_lanes, 20000);
+  EXPECT_GT(peeled_scalar, 1000);
+  EXPECT_GT(breaks, 5);
+#else
+  GTEST_SKIP() << "not an x86-64 GCC build: no octet form";
+#endif
+}
