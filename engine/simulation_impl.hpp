@@ -892,10 +892,9 @@ class SimulationT final : public Simulation {
   // division) are the thread's own counts (TeamResult).
   // In blocks of kBlock slots: first every slot's range test (branch-free: in range or not is
   // close to random); then, over a span of kSpanBlocks blocks, the geometry of those in range,
-  // then their laws' stages. Each
-  // geometry is a chain of a square root and divisions, as is each stage of a law; with one
-  // stage of a block's contacts in one short loop the processor overlaps their chains instead
-  // of waiting for each.
+  // then their laws' stages. Each geometry is a chain of a square root and divisions, as is
+  // each stage of a law; with one stage of a span's contacts in one short loop the processor
+  // overlaps their chains instead of waiting for each.
   // Each thread's share is a contiguous run of blocks of equal estimated cost: kBlock range
   // tests per block plus kLawCost for each of its slots in range last step. The slots in
   // range are not spread evenly over the list (an opening orifice empties the bottom's

@@ -200,7 +200,7 @@ TEST(MdOctet, ThorntonPeeledStepEqualsItsComputeBitForBit) {
     }
   }
   // What the comparison relies on: peeled contacts took the octet's path, some the scalar one
-  // (off the path, or not asked), and bonds broke and formed again.
+  // (off the path, or not asked), and bonds broke.
   EXPECT_GT(done_lanes, 20000);
   EXPECT_GT(peeled_scalar, 1000);
   EXPECT_GT(breaks, 5);
