@@ -905,8 +905,10 @@ class SimulationT final : public Simulation {
   // other's, so a slower core costs its own share's lag, not the whole gap. Any split gives
   // the same bits (each slot writes only itself).
   static constexpr long kBlock = 16;
-  // pair_forces runs the laws' stages over spans of kSpanBlocks blocks (below).
-  static constexpr long kSpanBlocks = 8, kSpan = kSpanBlocks * kBlock;
+  // pair_forces runs the laws' stages over spans of kSpanBlocks blocks (below). In 3D, where
+  // no M&D octets run, one block: spans of 8 measured 1.00 on hard3d and about 9% slower on
+  // the 500,000-sphere bed (its prefetches then run a span ahead).
+  static constexpr long kSpanBlocks = Dim == 2 ? 8 : 1, kSpan = kSpanBlocks * kBlock;
   // Thornton's peeled contacts go by octets only in a span with at least this many.
   static constexpr int kMinPeeledLanes = 4;
   // In 3D, from spec_.far_prefetch_particles (75,000) on, the range test prefetches the
