@@ -106,22 +106,32 @@ int run_bench(const BenchOptions& opt) {
     ov.insert(ov.end(), opt.sets.begin(), opt.sets.end());
     RunConfig rc = load_config(dir / def.file, ov);
     rc.scene.min_particles_per_thread = 0;  // the bench measures the thread counts it is given
-    double base = 0;
-    for (int t : opt.threads) {
-      std::vector<Sample> samples;
-      for (int r = 0; r < opt.repeat; ++r) {
+    // Rounds of every thread count, in turn forward and backward (1, 2, then 2, 1): this VM's
+    // speed drifts by 30% within a minute, and a thread count's repeats run back to back
+    // would measure it at another speed than the next count's. The speed-up is the median,
+    // over the rounds, of the rate against the first thread count's rate in the same round.
+    const size_t nt = opt.threads.size();
+    std::vector<std::vector<Sample>> samples(nt);
+    for (int r = 0; r < opt.repeat; ++r)
+      for (size_t k = 0; k < nt; ++k) {
+        const size_t ti = r % 2 == 0 ? k : nt - 1 - k;
         fs::remove_all(tmp);
         fs::create_directories(tmp);
-        samples.push_back(run_once(rc, t, opt.steps, tmp.string()));
+        samples[ti].push_back(run_once(rc, opt.threads[ti], opt.steps, tmp.string()));
       }
-      std::vector<double> rates;
-      for (const auto& s : samples) rates.push_back(s.psps);
+    double med0 = 0;
+    for (size_t ti = 0; ti < nt; ++ti) {
+      const int t = opt.threads[ti];
+      std::vector<double> rates, ratios;
+      for (int r = 0; r < opt.repeat; ++r)
+        rates.push_back(samples[ti][size_t(r)].psps),
+            ratios.push_back(samples[ti][size_t(r)].psps / samples[0][size_t(r)].psps);
       const double med = median(rates);
-      const Sample& s = *std::min_element(samples.begin(), samples.end(), [&](const Sample& a, const Sample& b) {
+      if (ti == 0) med0 = med;
+      const Sample& s = *std::min_element(samples[ti].begin(), samples[ti].end(), [&](const Sample& a, const Sample& b) {
         return std::abs(a.psps - med) < std::abs(b.psps - med);
       });
-      if (base == 0) base = med / t;  // per-thread rate of the first thread count
-      const double speedup = med / (base * opt.threads.front());
+      const double speedup = median(ratios);
       const double eff = speedup / (double(t) / opt.threads.front());
       const PhaseTimes& p = s.phases;
       const double tot = p.sort + p.detect + p.forces + p.gather + p.integrate + p.hooks + p.energy_check;
@@ -137,6 +147,7 @@ int run_bench(const BenchOptions& opt) {
       row.str("scene", name).integer("threads", t).integer("steps", int64_t(opt.steps))
           .integer("particles", int64_t(s.particles)).num("particle_steps_per_s", med)
           .num("ns_per_particle_step", 1e9 / med).num("speedup", speedup).num("efficiency", eff)
+          .num("speedup_of_medians", med / med0).raw("round_rates", json_numbers(rates))
           .num("ns_per_contact_forces", ns_contact)
           .raw("phases", phase_times_json(p, 6)).integer("integration_lanes", integration_lanes())
           .str("state_digest", s.digest);

@@ -39,6 +39,12 @@ inline std::string json_number(double v) {
   return o.str();
 }
 
+inline std::string json_numbers(const std::vector<double>& v) {  // [a, b, ...]
+  std::string o = "[";
+  for (size_t i = 0; i < v.size(); ++i) o += (i ? ", " : "") + json_number(v[i]);
+  return o + "]";
+}
+
 class JsonObject {
  public:
   JsonObject& num(const std::string& k, double v) { return raw(k, json_number(v)); }

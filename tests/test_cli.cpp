@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sched.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -138,6 +139,40 @@ TEST(Cli, BenchPhasesArePartsOfTheRunAndThreadCountsGiveTheSameState) {
     EXPECT_LE(sum, wall * (1 + 1e-6)) << r;
     EXPECT_GE(sum, 0.9 * wall) << r;
   }
+  fs::remove_all(d);
+}
+
+// granaria bench's rounds (io/bench.cpp): each thread count's rate per round, its median as the
+// rate, and the speed-up as the median over rounds of the ratio within the round (exactly 1 for
+// the first thread count), beside the ratio of the medians.
+TEST(Cli, BenchSpeedupIsTheMedianOfTheRoundsRatios) {
+  const fs::path d = tmpdir("bench_rounds");
+  fs::create_directories(d);
+  const fs::path js = d / "bench.json";
+  ASSERT_EQ(sh(bin + " bench --scene quick --threads 1,2 --steps 100 --repeat 3 --json " + js.string()), 0);
+  const std::string j = read(js);
+  std::vector<std::string> rows;
+  for (size_t at = j.find("\"scene\""), next; at != std::string::npos; at = next)
+    next = j.find("\"scene\"", at + 1), rows.push_back(j.substr(at, next == std::string::npos ? next : next - at));
+  ASSERT_EQ(rows.size(), 2u) << j;
+  auto rates = [](const std::string& r) {  // "round_rates": [a, b, c]
+    std::vector<double> v;
+    const size_t at = r.find("\"round_rates\": ["), end = r.find(']', at);
+    if (at == std::string::npos || end == std::string::npos) return v;
+    std::istringstream in(r.substr(at + 16, end - at - 16));
+    for (std::string x; std::getline(in, x, ',');) v.push_back(std::stod(x));
+    return v;
+  };
+  auto median3 = [](std::vector<double> v) { std::sort(v.begin(), v.end()); return v[1]; };
+  const std::vector<double> r1 = rates(rows[0]), r2 = rates(rows[1]);
+  ASSERT_EQ(r1.size(), 3u) << rows[0];
+  ASSERT_EQ(r2.size(), 3u) << rows[1];
+  EXPECT_EQ(json_number(rows[0], "particle_steps_per_s"), median3(r1));
+  EXPECT_EQ(json_number(rows[1], "particle_steps_per_s"), median3(r2));
+  EXPECT_EQ(json_number(rows[0], "speedup"), 1.0);
+  EXPECT_EQ(json_number(rows[1], "speedup"), median3({r2[0] / r1[0], r2[1] / r1[1], r2[2] / r1[2]}));
+  EXPECT_EQ(json_number(rows[1], "speedup_of_medians"), median3(r2) / median3(r1));
+  EXPECT_EQ(json_number(rows[1], "efficiency"), json_number(rows[1], "speedup") / 2);
   fs::remove_all(d);
 }
 
