@@ -224,6 +224,25 @@ TEST(Cli, TimeStepFarAboveRayleighEndsInBlowUpErrorWithoutNaN) {
   fs::remove_all(d);
 }
 
+// A blow-up whose step had already advanced the contacts' history in place (a non-finite force
+// on a step the overlap bound cleared, tests/centre_on_centre.toml): exit 3, the error in the
+// summary, and no diagnostic checkpoint, since none would hold the last completed step; the log
+// says why.
+TEST(Cli, NoDiagnosticCheckpointAfterTheHistoryWasAdvanced) {
+  const fs::path d = tmpdir("advanced");
+  const std::string cfg = std::string(GRANARIA_SOURCE_DIR) + "/tests/centre_on_centre.toml";
+  EXPECT_EQ(sh(bin + " run " + cfg + " --out " + d.string()), 3);
+  const std::string s = read(d / "summary.json");
+  EXPECT_EQ(json_string(s, "exit_reason"), "blow_up") << s;
+  EXPECT_NE(json_string(s, "error").find("non-finite force"), std::string::npos) << s;
+  EXPECT_EQ(json_string(s, "diagnostic_checkpoint"), "") << s;
+  EXPECT_FALSE(fs::exists(d / "blowup"));
+  EXPECT_NE(read(d / "run.log").find("no diagnostic checkpoint: the failed step had already advanced"),
+            std::string::npos)
+      << read(d / "run.log");
+  fs::remove_all(d);
+}
+
 // With OpenMP binding (OMP_PROC_BIND / OMP_PLACES) the runtime binds the initial thread to the
 // first place before main, and main's re-execution (io/main.cpp) kept that one-CPU mask: both
 // threads then shared a core (3x slower). They must land on different CPUs.

@@ -697,6 +697,47 @@ TEST(History, FailedStepLeavesTheLastCompletedContactState) {
     }
 }
 
+
+// A non-finite force on a step that the overlap bound cleared and that kept its neighbour
+// list (tests/centre_on_centre.toml: two spheres meet centre on centre at step 3, their normal
+// 0/0): the pair loop had already advanced the history in place, so the engine reports it as
+// no longer the last completed step's (the runner then writes no diagnostic checkpoint). With
+// skin 0 the step rebuilds its list and the old slots are kept; with max_overlap_fraction 1.5
+// the bound does not clear, the overlap guard stops the step and the history was copied first.
+TEST(History, NonFiniteForceOnAClearedStepReportsTheHistoryAdvanced) {
+  struct Case {
+    double skin, limit;
+    bool kept;
+    const char* error;
+  };
+  for (const Case c : {Case{10.0, 3.0, false, "non-finite force"}, Case{0.0, 3.0, true, "non-finite force"},
+                       Case{10.0, 1.5, true, "overlap"}}) {
+    const std::string what = "skin " + std::to_string(c.skin) + ", limit " + std::to_string(c.limit);
+    auto rc = io::load_config(GRANARIA_SOURCE_DIR "/tests/centre_on_centre.toml", {});
+    rc.scene.neighbour_skin_fraction = c.skin;
+    rc.scene.max_overlap_fraction = c.limit;
+    auto sim = make_simulation(rc.scene);
+    sim->run(3, {});
+    const ParticleStore& P = sim->particles();
+    ASSERT_EQ(P.size(), 2u);
+    EXPECT_EQ(P.x[0], 0.0) << what;  // exactly centre on centre
+    EXPECT_EQ(P.x[1], 0.0) << what;
+    const uint64_t builds = sim->phase_times().neighbour_builds, copies = sim->phase_times().history_copies;
+    try {
+      sim->run(1, {});
+      ADD_FAILURE() << "no error, " << what;
+    } catch (const RunError& e) {
+      EXPECT_NE(std::string(e.what()).find(c.error), std::string::npos) << e.what() << ", " << what;
+    }
+    EXPECT_EQ(sim->last_step_history_kept(), c.kept) << what;
+    EXPECT_EQ(sim->phase_times().neighbour_builds, builds + (c.skin == 0 ? 1 : 0)) << what;
+    EXPECT_EQ(sim->phase_times().history_copies, copies + (c.limit < 2 ? 1 : 0)) << what;
+    EXPECT_EQ(P.x[0], 0.0) << "the failed step moved a particle, " << what;
+    EXPECT_EQ(P.x[1], 0.0) << what;
+    EXPECT_EQ(sim->step(), 3u) << what;
+  }
+}
+
 // The exported pair list holds no removed particle, whether or not the neighbour list was
 // current at the removal, and is in ascending (a, b) also right after an import in any order.
 TEST(History, ExportHoldsNoRemovedParticleAndIsInKeyOrder) {
