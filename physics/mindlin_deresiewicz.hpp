@@ -84,7 +84,7 @@ inline Vec3 rotate_into_plane(const Vec3& v, const Vec3& n) {
 
 // Quasi-2D form of rotate_into_plane: the tangent plane meets the xy-plane in the line of
 // t = (-n_y, n_x, 0), and v (in the xy-plane) maps to sign(v.t) |v| -- its signed component.
-inline double rotate_into_line(const Vec3& v, const Vec3& t) {
+[[gnu::always_inline]] inline double rotate_into_line(const Vec3& v, const Vec3& t) {
   const double vt = v[0] * t[0] + v[1] * t[1];
   if (vt == 0.0) return 0.0;
   const double m0 = std::sqrt(v[0] * v[0] + v[1] * v[1]);
@@ -92,8 +92,10 @@ inline double rotate_into_line(const Vec3& v, const Vec3& t) {
 }
 
 // A stored tangential vector carried into this step's tangent plane, |v| kept: the line form
-// in quasi-2D, the plane form otherwise.
-inline Vec3 into_tangent(const Vec3& v, const Vec3& n, bool planar) {
+// in quasi-2D, the plane form otherwise. Inlined by force, with rotate_into_line: in the pair
+// loop over spans GCC 12 made it a call per bonded Thornton contact (230 of 6,900 samples of
+// the adhe bench at 1 thread, 5% slower than before the spans).
+[[gnu::always_inline]] inline Vec3 into_tangent(const Vec3& v, const Vec3& n, bool planar) {
   if (!planar) return rotate_into_plane(v, n);
   const Vec3 t(-n[1], n[0], 0.0);
   return rotate_into_line(v, t) * t;
