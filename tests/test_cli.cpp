@@ -107,19 +107,25 @@ TEST(Cli, EightAndTwoLaneFormsGiveTheSameState) {
   fs::remove_all(d);
 }
 
+// granaria bench ARGS --json into folder d: the JSON's rows, one string each (empty if it failed).
+static std::vector<std::string> bench_rows(const fs::path& d, const std::string& args) {
+  fs::create_directories(d);
+  const fs::path js = d / "bench.json";
+  std::vector<std::string> rows;
+  if (sh(bin + " bench --scene " + args + " --json " + js.string()) != 0) return rows;
+  const std::string j = read(js);
+  for (size_t at = j.find("\"scene\""), next; at != std::string::npos; at = next)
+    next = j.find("\"scene\"", at + 1), rows.push_back(j.substr(at, next == std::string::npos ? next : next - at));
+  return rows;
+}
+
 // granaria bench: one row per thread count, the same state at 1 and 2 threads, and phase
 // times (docs/cli.md) that are disjoint parts of the measured run: their sum cannot exceed its
 // wall time, and the untimed rest (thread start-up, the step's bookkeeping) is small.
 TEST(Cli, BenchPhasesArePartsOfTheRunAndThreadCountsGiveTheSameState) {
   const fs::path d = tmpdir("bench");
-  fs::create_directories(d);
-  const fs::path js = d / "bench.json";
-  ASSERT_EQ(sh(bin + " bench --scene hard --threads 1,2 --steps 200 --repeat 1 --json " + js.string()), 0);
-  const std::string j = read(js);
-  std::vector<std::string> rows;
-  for (size_t at = j.find("\"scene\""), next; at != std::string::npos; at = next)
-    next = j.find("\"scene\"", at + 1), rows.push_back(j.substr(at, next == std::string::npos ? next : next - at));
-  ASSERT_EQ(rows.size(), 2u) << j;
+  const std::vector<std::string> rows = bench_rows(d, "hard --threads 1,2 --steps 200 --repeat 1");
+  ASSERT_EQ(rows.size(), 2u);
   EXPECT_EQ(json_string(rows[0], "state_digest"), json_string(rows[1], "state_digest"));
   EXPECT_EQ(json_string(rows[0], "state_digest").size(), 64u);
   for (const std::string& r : rows) {
@@ -147,14 +153,8 @@ TEST(Cli, BenchPhasesArePartsOfTheRunAndThreadCountsGiveTheSameState) {
 // the first thread count), beside the ratio of the medians.
 TEST(Cli, BenchSpeedupIsTheMedianOfTheRoundsRatios) {
   const fs::path d = tmpdir("bench_rounds");
-  fs::create_directories(d);
-  const fs::path js = d / "bench.json";
-  ASSERT_EQ(sh(bin + " bench --scene quick --threads 1,2 --steps 100 --repeat 3 --json " + js.string()), 0);
-  const std::string j = read(js);
-  std::vector<std::string> rows;
-  for (size_t at = j.find("\"scene\""), next; at != std::string::npos; at = next)
-    next = j.find("\"scene\"", at + 1), rows.push_back(j.substr(at, next == std::string::npos ? next : next - at));
-  ASSERT_EQ(rows.size(), 2u) << j;
+  const std::vector<std::string> rows = bench_rows(d, "quick --threads 1,2 --steps 100 --repeat 3");
+  ASSERT_EQ(rows.size(), 2u);
   auto rates = [](const std::string& r) {  // "round_rates": [a, b, c]
     std::vector<double> v;
     const size_t at = r.find("\"round_rates\": ["), end = r.find(']', at);
