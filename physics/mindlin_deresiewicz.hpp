@@ -93,8 +93,8 @@ inline Vec3 rotate_into_plane(const Vec3& v, const Vec3& n) {
 
 // A stored tangential vector carried into this step's tangent plane, |v| kept: the line form
 // in quasi-2D, the plane form otherwise. Inlined by force, with rotate_into_line: in the pair
-// loop over spans GCC 12 made it a call per bonded Thornton contact (230 of 6,900 samples of
-// the adhe bench at 1 thread, 5% slower than before the spans).
+// loop over spans GCC 12 made it a call per bonded Thornton contact (230 of 6,900 perf
+// samples of the adhe bench at 1 thread).
 [[gnu::always_inline]] inline Vec3 into_tangent(const Vec3& v, const Vec3& n, bool planar) {
   if (!planar) return rotate_into_plane(v, n);
   const Vec3 t(-n[1], n[0], 0.0);

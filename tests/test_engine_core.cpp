@@ -697,7 +697,6 @@ TEST(History, FailedStepLeavesTheLastCompletedContactState) {
     }
 }
 
-
 // A non-finite force on a step that the overlap bound cleared and that kept its neighbour
 // list (tests/centre_on_centre.toml: two spheres meet centre on centre at step 3, their normal
 // 0/0): the pair loop had already advanced the history in place, so the engine reports it as
