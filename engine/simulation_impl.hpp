@@ -431,8 +431,9 @@ class SimulationT final : public Simulation {
       std::ostringstream m;
       m.precision(9);
       m << "particle id " << st_.id[p] << (finite ? " left the domain" : " left the domain or became non-finite")
-        << " at step " << step_ << ": position (" << st_.x[p] << ", " << st_.y[p] << ", " << st_.z[p]
-        << "), velocity (" << st_.vx[p] << ", " << st_.vy[p] << ", " << st_.vz[p] << ")";
+        << " at step " << step_ << ": position (" << num(st_.x[p]) << ", " << num(st_.y[p]) << ", "
+        << num(st_.z[p]) << ") m, velocity (" << num(st_.vx[p]) << ", " << num(st_.vy[p]) << ", "
+        << num(st_.vz[p]) << ") m/s";
       if (finite) {
         m << ", domain.lo (" << spec_.lo[0] << ", " << spec_.lo[1] << ", " << spec_.lo[2] << "), domain.hi ("
           << spec_.hi[0] << ", " << spec_.hi[1] << ", " << spec_.hi[2] << "); it moved " << radii_a_step
@@ -1391,13 +1392,40 @@ class SimulationT final : public Simulation {
     throw RunError("overlap limit exceeded at step " + std::to_string(step_));
   }
 
+  // A number for a message, to 9 digits; NaN as "NaN", without the sign glibc prints.
+  static std::string num(double v) {
+    if (std::isnan(v)) return "NaN";
+    if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
+    std::ostringstream o;
+    o.precision(9);
+    o << v;
+    return o.str();
+  }
+
+  // Names the particle's non-finite quantities and prints all four.
   std::string non_finite_message(long p) const {
-    std::ostringstream m;
-    m.precision(9);
-    m << "particle id " << st_.id[p] << " has a non-finite force, velocity or spin at step "
-      << step_ << ": force (" << st_.fx[p] << ", " << st_.fy[p] << ", " << st_.fz[p]
-      << "), velocity (" << st_.vx[p] << ", " << st_.vy[p] << ", " << st_.vz[p] << ")";
-    return m.str();
+    struct Q {
+      const char* name;
+      const char* unit;
+      double c[3];
+    };
+    const Q q[4] = {{"force", "N", {st_.fx[p], st_.fy[p], st_.fz[p]}},
+                    {"torque", "N m", {st_.tx[p], st_.ty[p], st_.tz[p]}},
+                    {"velocity", "m/s", {st_.vx[p], st_.vy[p], st_.vz[p]}},
+                    {"spin", "rad/s", {st_.wx[p], st_.wy[p], st_.wz[p]}}};
+    std::vector<std::string> bads;
+    std::string bad, values;
+    for (const Q& e : q) {
+      if (!(std::isfinite(e.c[0]) && std::isfinite(e.c[1]) && std::isfinite(e.c[2]))) bads.push_back(e.name);
+      values += std::string(values.empty() ? "" : ", ") + e.name + " (" + num(e.c[0]) + ", " + num(e.c[1]) +
+                ", " + num(e.c[2]) + ") " + e.unit;
+    }
+    for (size_t k = 0; k < bads.size(); ++k)
+      bad += (k == 0 ? "" : k + 1 == bads.size() ? " and " : ", ") + bads[k];
+    // Every component finite: their sum, the engine's test, overflowed.
+    if (bad.empty()) bad = "force, torque, velocity or spin (a sum of them overflows)";
+    return "particle id " + std::to_string(st_.id[p]) + " has a non-finite " + bad + " at step " +
+           std::to_string(step_) + ": " + values;
   }
 
   // ---- energy guard ---------------------------------------------------------------------------
@@ -1478,15 +1506,15 @@ class SimulationT final : public Simulation {
     std::ostringstream m;
     if (!std::isfinite(e.mechanical())) {  // name the particle (lowest id) or the contacts
       m.precision(9);
-      m << "mechanical energy is not finite at step " << step_ << " (kinetic " << e.kinetic
-        << " J, gravitational " << e.gravity << " J, contact " << e.contacts << " J)";
+      m << "mechanical energy is not finite at step " << step_ << " (kinetic " << num(e.kinetic)
+        << " J, gravitational " << num(e.gravity) << " J, contact " << num(e.contacts) << " J)";
       size_t bad = st_.size();
       for (size_t p = 0; p < st_.size(); ++p)
         if (!std::isfinite(kinetic_energy(p)) && (bad == st_.size() || st_.id[p] < st_.id[bad])) bad = p;
       if (bad < st_.size())
-        m << ": particle id " << st_.id[bad] << " has velocity (" << st_.vx[bad] << ", " << st_.vy[bad]
-          << ", " << st_.vz[bad] << ") m/s and spin (" << st_.wx[bad] << ", " << st_.wy[bad] << ", "
-          << st_.wz[bad] << ") rad/s";
+        m << ": particle id " << st_.id[bad] << " has velocity (" << num(st_.vx[bad]) << ", "
+          << num(st_.vy[bad]) << ", " << num(st_.vz[bad]) << ") m/s and spin (" << num(st_.wx[bad]) << ", "
+          << num(st_.wy[bad]) << ", " << num(st_.wz[bad]) << ") rad/s";
       throw RunError(m.str());
     }
     size_t fast = 0;  // the fastest particle, to name one

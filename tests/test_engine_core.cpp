@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <random>
 #include <set>
 #include <stdexcept>
@@ -735,6 +736,37 @@ TEST(History, NonFiniteForceOnAClearedStepReportsTheHistoryAdvanced) {
     EXPECT_EQ(P.x[1], 0.0) << what;
     EXPECT_EQ(sim->step(), 3u) << what;
   }
+}
+
+// A blow-up's message names which of the particle's force, torque, velocity and spin are not
+// finite, prints all four with units, and NaN as "NaN": glibc prints 0/0 as "-nan", a sign
+// that means nothing.
+TEST(Blowup, NonFiniteMessageNamesTheQuantitiesAndPrintsNaNWithoutASign) {
+  auto message = [](Simulation& sim) {
+    try {
+      sim.run(1, {});
+    } catch (const RunError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  auto rc = io::load_config(GRANARIA_SOURCE_DIR "/tests/centre_on_centre.toml", {});
+  auto coc = make_simulation(rc.scene);
+  coc->run(3, {});
+  const std::string m = message(*coc);  // the normal is 0/0 at step 3
+  EXPECT_NE(m.find("particle id 0 has a non-finite force and torque at step 3: force (NaN, NaN, 0) N, "
+                   "torque (0, 0, NaN) N m, velocity (1024, 0, 0) m/s, spin (0, 0, 0) rad/s"),
+            std::string::npos)
+      << m;
+  auto box = make_simulation(moving_box(2));
+  box->run(10, {});
+  box->particles_mut().wy[9] = -std::numeric_limits<double>::infinity();
+  const uint32_t id = box->particles().id[9];
+  const std::string b = message(*box);
+  EXPECT_NE(b.find("particle id " + std::to_string(id) + " has a non-finite spin at step 10: "), std::string::npos)
+      << b;
+  EXPECT_NE(b.find(", -inf, "), std::string::npos) << b;
+  for (const std::string& s : {m, b}) EXPECT_EQ(s.find("nan"), std::string::npos) << s;
 }
 
 // The exported pair list holds no removed particle, whether or not the neighbour list was
