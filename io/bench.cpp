@@ -81,6 +81,18 @@ Sample run_once(const RunConfig& rc, int threads, uint64_t steps, const std::str
 
 }  // namespace
 
+std::string bench_digest_disagreement(const std::vector<int>& threads,
+                                      const std::vector<std::vector<std::string>>& digests) {
+  if (digests.empty() || digests[0].empty()) return "";
+  const std::string& ref = digests[0][0];
+  for (size_t k = 0; k < digests.size(); ++k)
+    for (size_t r = 0; r < digests[k].size(); ++r)
+      if (digests[k][r] != ref)
+        return "threads " + std::to_string(threads[k]) + ", round " + std::to_string(r + 1) + ": " + digests[k][r] +
+               " against threads " + std::to_string(threads[0]) + ", round 1: " + ref;
+  return "";
+}
+
 int run_bench(const BenchOptions& opt) {
   fs::path dir = opt.configs_dir;
   if (dir.empty()) dir = fs::exists("configs/quick.toml") ? fs::path("configs") : fs::path(GRANARIA_SOURCE_DIR) / "configs";
@@ -97,6 +109,7 @@ int run_bench(const BenchOptions& opt) {
   }
   const fs::path tmp = fs::temp_directory_path() / ("granaria_bench_" + std::to_string(::getpid()));
   std::string json_rows;
+  std::vector<std::string> differing;  // scenes whose runs ended in different states
   std::printf("%-17s %7s %7s %9s %14s %9s %8s %8s %10s | %6s %6s %6s %6s %6s %6s %6s %7s\n", "scene", "threads",
               "steps", "particles", "p-steps/s", "ns/p-step", "speedup", "effic.", "ns/contact",
               "sort%", "detect", "build%", "forces", "gather", "integ%", "hooks%", "nblist");
@@ -119,6 +132,11 @@ int run_bench(const BenchOptions& opt) {
         fs::create_directories(tmp);
         samples[ti].push_back(run_once(rc, opt.threads[ti], opt.steps, tmp.string()));
       }
+    std::vector<std::vector<std::string>> digests(nt);
+    for (size_t ti = 0; ti < nt; ++ti)
+      for (const Sample& x : samples[ti]) digests[ti].push_back(x.digest);
+    const std::string differ = bench_digest_disagreement(opt.threads, digests);
+    if (!differ.empty()) differing.push_back("scene '" + name + "': " + differ);
     double med0 = 0;
     for (size_t ti = 0; ti < nt; ++ti) {
       const int t = opt.threads[ti];
@@ -150,7 +168,7 @@ int run_bench(const BenchOptions& opt) {
           .num("speedup_of_medians", med / med0).raw("round_rates", json_numbers(rates))
           .num("ns_per_contact_forces", ns_contact)
           .raw("phases", phase_times_json(p, 6)).integer("integration_lanes", integration_lanes())
-          .str("state_digest", s.digest);
+          .str("state_digest", s.digest).boolean("state_digests_agree", differ.empty());
       json_rows += (json_rows.empty() ? "" : ",\n") + row.dump(4);
     }
   }
@@ -171,7 +189,14 @@ int run_bench(const BenchOptions& opt) {
               "energy_check_s); "
               "ns/contact = forces phase x threads / active contact-steps; nblist = neighbour-list builds "
               "in the run (contact.neighbour_skin_fraction)\n");
-  return 0;
+  if (differing.empty()) {
+    std::printf("final states: the same bits at every thread count and in every round, in each scene\n");
+    return 0;
+  }
+  for (const auto& d : differing)
+    std::fprintf(stderr, "granaria bench: the final state differs between runs of %s -- the engine is not "
+                 "deterministic here; please report it\n", d.c_str());
+  return 1;
 }
 
 }  // namespace granaria::io

@@ -20,4 +20,10 @@ struct BenchOptions {
 // Returns 0, or 2 for an unknown scene / bad option.
 int run_bench(const BenchOptions& opt);
 
+// The engine's promise: a scene's final state is the same bits for every thread count and
+// repeat. digests[k][r]: the state digest of thread count threads[k] in round r. Returns ""
+// when all agree, else the first that differs from threads[0]'s round 1, both named.
+std::string bench_digest_disagreement(const std::vector<int>& threads,
+                                      const std::vector<std::vector<std::string>>& digests);
+
 }  // namespace granaria::io

@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "io/bench.hpp"
 #include "physics/lanes.hpp"  // cpu_has_eight_lanes
 
 namespace fs = std::filesystem;
@@ -128,6 +129,7 @@ TEST(Cli, BenchPhasesArePartsOfTheRunAndThreadCountsGiveTheSameState) {
   ASSERT_EQ(rows.size(), 2u);
   EXPECT_EQ(json_string(rows[0], "state_digest"), json_string(rows[1], "state_digest"));
   EXPECT_EQ(json_string(rows[0], "state_digest").size(), 64u);
+  for (const std::string& r : rows) EXPECT_NE(r.find("\"state_digests_agree\": true"), std::string::npos) << r;
   for (const std::string& r : rows) {
     const double steps = json_number(r, "steps"), n = json_number(r, "particles");
     const double wall = steps * n / json_number(r, "particle_steps_per_s");
@@ -174,6 +176,19 @@ TEST(Cli, BenchSpeedupIsTheMedianOfTheRoundsRatios) {
   EXPECT_EQ(json_number(rows[1], "speedup_of_medians"), median3(r2) / median3(r1));
   EXPECT_EQ(json_number(rows[1], "efficiency"), json_number(rows[1], "speedup") / 2);
   fs::remove_all(d);
+}
+
+// The bench's determinism check (every thread count and round must end in the same state; a
+// run that does not makes the bench exit 1): silent when all agree, else it names the first
+// run that differs and the reference.
+TEST(Bench, DigestDisagreementNamesTheFirstRunThatDiffers) {
+  using granaria::io::bench_digest_disagreement;
+  EXPECT_EQ(bench_digest_disagreement({1, 2}, {{"aa", "aa", "aa"}, {"aa", "aa", "aa"}}), "");
+  EXPECT_EQ(bench_digest_disagreement({1}, {{"aa"}}), "");
+  EXPECT_EQ(bench_digest_disagreement({1, 2}, {{"aa", "aa"}, {"aa", "bb"}}),
+            "threads 2, round 2: bb against threads 1, round 1: aa");
+  EXPECT_EQ(bench_digest_disagreement({2, 1}, {{"aa", "cc"}, {"bb", "bb"}}),
+            "threads 2, round 2: cc against threads 2, round 1: aa");
 }
 
 TEST(Cli, ExistingRunFolderIsNotOverwrittenWithoutForce) {
