@@ -1,6 +1,7 @@
 #include "io/bench.hpp"
 
 #include <omp.h>
+#include <sched.h>
 
 #include <algorithm>
 #include <chrono>
@@ -50,6 +51,12 @@ struct Sample {
   std::string digest;
 };
 
+std::string fixed(double v, int digits) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%.*f", digits, v);
+  return b;
+}
+
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? 0.0 : v[v.size() / 2];
@@ -81,15 +88,15 @@ Sample run_once(const RunConfig& rc, int threads, uint64_t steps, const std::str
 
 }  // namespace
 
-std::string bench_digest_disagreement(const std::vector<int>& threads,
+std::string bench_digest_disagreement(const std::vector<std::string>& runs,
                                       const std::vector<std::vector<std::string>>& digests) {
   if (digests.empty() || digests[0].empty()) return "";
   const std::string& ref = digests[0][0];
   for (size_t k = 0; k < digests.size(); ++k)
     for (size_t r = 0; r < digests[k].size(); ++r)
       if (digests[k][r] != ref)
-        return "threads " + std::to_string(threads[k]) + ", round " + std::to_string(r + 1) + ": " + digests[k][r] +
-               " against threads " + std::to_string(threads[0]) + ", round 1: " + ref;
+        return runs[k] + ", round " + std::to_string(r + 1) + ": " + digests[k][r] + " against " + runs[0] +
+               ", round 1: " + ref;
   return "";
 }
 
@@ -110,6 +117,23 @@ int run_bench(const BenchOptions& opt) {
   const fs::path tmp = fs::temp_directory_path() / ("granaria_bench_" + std::to_string(::getpid()));
   std::string json_rows;
   std::vector<std::string> differing;  // scenes whose runs ended in different states
+  std::string pinned_lines, capacity_lines, cpu_json;
+  // --cpu-capacity: the CPUs this process may use, the first max(threads) of them.
+  cpu_set_t all_cpus;
+  CPU_ZERO(&all_cpus);
+  std::vector<int> cpus;
+  if (opt.cpu_capacity) {
+    if (sched_getaffinity(0, sizeof all_cpus, &all_cpus) != 0) {
+      std::fprintf(stderr, "granaria bench: --cpu-capacity: cannot read this process's CPU affinity\n");
+      return 1;
+    }
+    const int want = *std::max_element(opt.threads.begin(), opt.threads.end());
+    for (int c = 0; c < CPU_SETSIZE && int(cpus.size()) < want; ++c)
+      if (CPU_ISSET(c, &all_cpus)) cpus.push_back(c);
+    if (int(cpus.size()) < want)
+      std::fprintf(stderr, "granaria bench: --cpu-capacity: %zu CPUs for up to %d threads; no capacity for "
+                   "the larger teams\n", cpus.size(), want);
+  }
   std::printf("%-17s %7s %7s %9s %14s %9s %8s %8s %10s | %6s %6s %6s %6s %6s %6s %6s %7s\n", "scene", "threads",
               "steps", "particles", "p-steps/s", "ns/p-step", "speedup", "effic.", "ns/contact",
               "sort%", "detect", "build%", "forces", "gather", "integ%", "hooks%", "nblist");
@@ -123,19 +147,36 @@ int run_bench(const BenchOptions& opt) {
     // speed drifts by 30% within a minute, and a thread count's repeats run back to back
     // would measure it at another speed than the next count's. The speed-up is the median,
     // over the rounds, of the rate against the first thread count's rate in the same round.
-    const size_t nt = opt.threads.size();
-    std::vector<std::vector<Sample>> samples(nt);
+    // With --cpu-capacity a round also runs one thread pinned to each CPU in cpus, and the
+    // order of all of a round's runs is reversed every other round.
+    const size_t nt = opt.threads.size(), nc = cpus.size();
+    std::vector<std::vector<Sample>> samples(nt), pinned(nc);
     for (int r = 0; r < opt.repeat; ++r)
-      for (size_t k = 0; k < nt; ++k) {
-        const size_t ti = r % 2 == 0 ? k : nt - 1 - k;
+      for (size_t k = 0; k < nt + nc; ++k) {
+        const size_t job = r % 2 == 0 ? k : nt + nc - 1 - k;
         fs::remove_all(tmp);
         fs::create_directories(tmp);
-        samples[ti].push_back(run_once(rc, opt.threads[ti], opt.steps, tmp.string()));
+        if (job < nt) {
+          samples[job].push_back(run_once(rc, opt.threads[job], opt.steps, tmp.string()));
+        } else {
+          cpu_set_t one;
+          CPU_ZERO(&one);
+          CPU_SET(cpus[job - nt], &one);
+          if (sched_setaffinity(0, sizeof one, &one) != 0) {
+            std::fprintf(stderr, "granaria bench: --cpu-capacity: cannot pin a thread to CPU %d\n", cpus[job - nt]);
+            return 1;
+          }
+          pinned[job - nt].push_back(run_once(rc, 1, opt.steps, tmp.string()));
+          sched_setaffinity(0, sizeof all_cpus, &all_cpus);  // before any team starts its threads
+        }
       }
-    std::vector<std::vector<std::string>> digests(nt);
-    for (size_t ti = 0; ti < nt; ++ti)
-      for (const Sample& x : samples[ti]) digests[ti].push_back(x.digest);
-    const std::string differ = bench_digest_disagreement(opt.threads, digests);
+    std::vector<std::vector<std::string>> digests(nt + nc);
+    std::vector<std::string> labels;
+    for (int t : opt.threads) labels.push_back("threads " + std::to_string(t));
+    for (int c : cpus) labels.push_back("1 thread pinned to cpu " + std::to_string(c));
+    for (size_t k = 0; k < nt + nc; ++k)
+      for (const Sample& x : k < nt ? samples[k] : pinned[k - nt]) digests[k].push_back(x.digest);
+    const std::string differ = bench_digest_disagreement(labels, digests);
     if (!differ.empty()) differing.push_back("scene '" + name + "': " + differ);
     double med0 = 0;
     for (size_t ti = 0; ti < nt; ++ti) {
@@ -150,6 +191,19 @@ int run_bench(const BenchOptions& opt) {
         return std::abs(a.psps - med) < std::abs(b.psps - med);
       });
       const double speedup = median(ratios);
+      // The rate against the summed rates of one thread pinned to each of the team's CPUs in
+      // the same round (1 = the team runs as fast as its CPUs do apart).
+      double capacity = 0;
+      const bool has_capacity = nc > 0 && t >= 2 && size_t(t) <= nc;
+      if (has_capacity) {
+        std::vector<double> caps;
+        for (int r = 0; r < opt.repeat; ++r) {
+          double sum = 0;
+          for (size_t c = 0; c < size_t(t); ++c) sum += pinned[c][size_t(r)].psps;
+          caps.push_back(samples[ti][size_t(r)].psps / sum);
+        }
+        capacity = median(caps);
+      }
       const double eff = speedup / (double(t) / opt.threads.front());
       const PhaseTimes& p = s.phases;
       const double tot = p.sort + p.detect + p.forces + p.gather + p.integrate + p.hooks + p.energy_check;
@@ -169,13 +223,34 @@ int run_bench(const BenchOptions& opt) {
           .num("ns_per_contact_forces", ns_contact)
           .raw("phases", phase_times_json(p, 6)).integer("integration_lanes", integration_lanes())
           .str("state_digest", s.digest).boolean("state_digests_agree", differ.empty());
+      if (has_capacity) row.num("capacity_efficiency", capacity);
       json_rows += (json_rows.empty() ? "" : ",\n") + row.dump(4);
+      if (has_capacity)
+        capacity_lines += "  " + name + ", " + std::to_string(t) + " threads: " + fixed(capacity, 3) + "\n";
+    }
+    if (nc > 0) {
+      std::string line = name + ", 1 thread pinned (median particle-steps/s):";
+      JsonObject cpu_row;
+      std::string by_cpu;
+      for (size_t c = 0; c < nc; ++c) {
+        std::vector<double> rates;
+        for (const Sample& x : pinned[c]) rates.push_back(x.psps);
+        line += " cpu " + std::to_string(cpus[c]) + " " + fixed(median(rates) / 1e6, 2) + " M";
+        JsonObject one;
+        one.integer("cpu", cpus[c]).num("particle_steps_per_s", median(rates)).raw("round_rates", json_numbers(rates));
+        by_cpu += (by_cpu.empty() ? "" : ", ") + one.dump(0);
+      }
+      pinned_lines += line + "\n";
+      cpu_row.str("scene", name).raw("pinned_one_thread", "[" + by_cpu + "]");
+      cpu_json += (cpu_json.empty() ? "" : ",\n") + cpu_row.dump(4);
     }
   }
   fs::remove_all(tmp);
   if (!opt.json.empty()) {
     std::ofstream f(opt.json);
-    f << "{\"results\": [\n" << json_rows << "\n]}\n";
+    f << "{\"results\": [\n" << json_rows << "\n]";
+    if (!cpu_json.empty()) f << ",\n\"cpu_capacity\": [\n" << cpu_json << "\n]";
+    f << "}\n";
     if (!f) {
       std::fprintf(stderr, "granaria bench: cannot write %s\n", opt.json.c_str());
       return 1;
@@ -189,6 +264,10 @@ int run_bench(const BenchOptions& opt) {
               "energy_check_s); "
               "ns/contact = forces phase x threads / active contact-steps; nblist = neighbour-list builds "
               "in the run (contact.neighbour_skin_fraction)\n");
+  if (!pinned_lines.empty())
+    std::printf("--cpu-capacity: one thread pinned to each CPU, in the same rounds:\n%s"
+                "each thread count's rate against the summed rates of its CPUs (median of the rounds' ratios):\n%s",
+                pinned_lines.c_str(), capacity_lines.c_str());
   if (differing.empty()) {
     std::printf("final states: the same bits at every thread count and in every round, in each scene\n");
     return 0;

@@ -121,6 +121,8 @@ int main(int argc, char** argv) {
   bench->add_option("--json", bopt.json, "also write the results as JSON");
   bench->add_option("--configs", bopt.configs_dir, "folder of the scene configs (default ./configs)");
   bench->add_option("--set", bopt.sets, "override a config key of every scene: KEY=VALUE (repeatable)");
+  bench->add_flag("--cpu-capacity", bopt.cpu_capacity,
+                  "each round also runs 1 thread pinned to each CPU the team uses; rates against their sum");
 
   auto* val = app.add_subcommand("validate", "run the contact-physics validation suite");
   std::string json;

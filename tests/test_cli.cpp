@@ -178,17 +178,64 @@ TEST(Cli, BenchSpeedupIsTheMedianOfTheRoundsRatios) {
   fs::remove_all(d);
 }
 
+// --cpu-capacity: each round also runs one thread pinned to each CPU; the 2-thread row's
+// capacity_efficiency is the median over the rounds of its rate over the two pinned rates'
+// sum in the same round (the 1-thread row has none: its CPU is not known).
+TEST(Cli, BenchCpuCapacityIsTheTeamsRateOverItsCpusSummedRates) {
+  cpu_set_t mask;
+  CPU_ZERO(&mask);
+  if (sched_getaffinity(0, sizeof mask, &mask) != 0 || CPU_COUNT(&mask) < 2)
+    GTEST_SKIP() << "fewer than 2 CPUs available to this process";
+  const fs::path d = tmpdir("bench_capacity");
+  fs::create_directories(d);
+  const fs::path js = d / "bench.json";
+  ASSERT_EQ(sh("(" + bin + " bench --scene quick --threads 1,2 --steps 100 --repeat 3 --cpu-capacity --json " +
+               js.string() + " > " + (d / "out").string() + ")"), 0);
+  const std::string j = read(js), out = read(d / "out");
+  auto rates_at = [&](size_t at) {  // the "round_rates": [a, b, c] from at on
+    std::vector<double> v;
+    at = j.find("\"round_rates\": [", at);
+    if (at == std::string::npos) return std::make_pair(v, at);
+    const size_t end = j.find(']', at);
+    std::istringstream in(j.substr(at + 16, end - at - 16));
+    for (std::string x; std::getline(in, x, ',');) v.push_back(std::stod(x));
+    return std::make_pair(v, end);
+  };
+  const size_t cap = j.find("\"cpu_capacity\"");
+  ASSERT_NE(cap, std::string::npos) << j;
+  const auto [r1, e1] = rates_at(0);
+  const auto [r2, e2] = rates_at(e1);
+  const auto [c0, e3] = rates_at(cap);
+  const auto [c1, e4] = rates_at(e3);
+  ASSERT_TRUE(r1.size() == 3 && r2.size() == 3 && c0.size() == 3 && c1.size() == 3) << j;
+  ASSERT_LT(e2, cap);
+  std::vector<double> ratios;
+  for (size_t r = 0; r < 3; ++r) ratios.push_back(r2[r] / (c0[r] + c1[r]));
+  std::sort(ratios.begin(), ratios.end());
+  const std::string rows = j.substr(0, cap);
+  const size_t second = rows.find("\"threads\": 2");
+  ASSERT_NE(second, std::string::npos) << j;
+  EXPECT_EQ(rows.substr(0, second).find("capacity_efficiency"), std::string::npos) << j;
+  EXPECT_EQ(json_number(rows.substr(second), "capacity_efficiency"), ratios[1]) << j;
+  EXPECT_NE(out.find("--cpu-capacity: one thread pinned to each CPU"), std::string::npos) << out;
+  EXPECT_NE(out.find("final states: the same bits"), std::string::npos) << out;
+  fs::remove_all(d);
+}
+
 // The bench's determinism check (every thread count and round must end in the same state; a
 // run that does not makes the bench exit 1): silent when all agree, else it names the first
 // run that differs and the reference.
 TEST(Bench, DigestDisagreementNamesTheFirstRunThatDiffers) {
   using granaria::io::bench_digest_disagreement;
-  EXPECT_EQ(bench_digest_disagreement({1, 2}, {{"aa", "aa", "aa"}, {"aa", "aa", "aa"}}), "");
-  EXPECT_EQ(bench_digest_disagreement({1}, {{"aa"}}), "");
-  EXPECT_EQ(bench_digest_disagreement({1, 2}, {{"aa", "aa"}, {"aa", "bb"}}),
+  const std::vector<std::string> runs = {"threads 1", "threads 2", "1 thread pinned to cpu 1"};
+  EXPECT_EQ(bench_digest_disagreement(runs, {{"aa", "aa", "aa"}, {"aa", "aa", "aa"}, {"aa", "aa", "aa"}}), "");
+  EXPECT_EQ(bench_digest_disagreement({"threads 1"}, {{"aa"}}), "");
+  EXPECT_EQ(bench_digest_disagreement(runs, {{"aa", "aa"}, {"aa", "bb"}, {"bb", "bb"}}),
             "threads 2, round 2: bb against threads 1, round 1: aa");
-  EXPECT_EQ(bench_digest_disagreement({2, 1}, {{"aa", "cc"}, {"bb", "bb"}}),
-            "threads 2, round 2: cc against threads 2, round 1: aa");
+  EXPECT_EQ(bench_digest_disagreement(runs, {{"aa", "aa"}, {"aa", "aa"}, {"aa", "cc"}}),
+            "1 thread pinned to cpu 1, round 2: cc against threads 1, round 1: aa");
+  EXPECT_EQ(bench_digest_disagreement(runs, {{"aa", "dd"}, {"bb", "bb"}, {"aa", "aa"}}),
+            "threads 1, round 2: dd against threads 1, round 1: aa");
 }
 
 TEST(Cli, ExistingRunFolderIsNotOverwrittenWithoutForce) {
