@@ -36,6 +36,7 @@ inline long cell_coord(double v, double lo, double inv, long nc) {
 struct ScanGrid {
   double lo[3], hi[3], inv[3];
   long nc[3];
+  long st[3];  // cell = sum over the axes d of st[d] * (cell coordinate along d); quasi-2D: 1, nc[0]
   bool track, compare;
   const uint32_t* row_of;
   const double *x0, *y0, *z0;
@@ -66,8 +67,8 @@ inline void scan_cell(const ScanGrid& G, long p, double x, double y, double z, d
     return;
   }
   auto coord = [&G](double v, int d) { return cell_coord(v, G.lo[d], G.inv[d], G.nc[d]); };
-  long c = coord(x, 0) + G.nc[0] * coord(y, 1);
-  if constexpr (Dim == 3) c += G.nc[0] * G.nc[1] * coord(z, 2);
+  long c = G.st[0] * coord(x, 0) + G.st[1] * coord(y, 1);
+  if constexpr (Dim == 3) c += G.st[2] * coord(z, 2);
   G.cell[p] = static_cast<uint32_t>(c);
   if (G.compare) changed |= int(G.old[p] != uint32_t(c));
 }
@@ -255,7 +256,8 @@ inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, con
     lo[d] = _mm_set1_pd(G.lo[d]), hi[d] = _mm_set1_pd(G.hi[d]), inv[d] = _mm_set1_pd(G.inv[d]),
     last[d] = _mm_set1_pd(double(G.nc[d] - 1)), xlo[d] = _mm_set1_pd(A.lo[d]);
   // The cell number in doubles, exact below 2e8 cells (setup_grid), as in integrate_pairs_2d.
-  const __m128d nc0 = _mm_set1_pd(double(G.nc[0])), nc01 = _mm_set1_pd(double(G.nc[0] * G.nc[1]));
+  const __m128d st0 = _mm_set1_pd(double(G.st[0])), st1 = _mm_set1_pd(double(G.st[1])),
+                st2c = _mm_set1_pd(double(G.st[2]));
   __m128d d2 = _mm_set1_pd(A.d2), st2 = _mm_set1_pd(A.step2);
   __m128i diff = _mm_setzero_si128();
   long p = b;
@@ -320,7 +322,8 @@ inline long integrate_pairs_3d(const MotionFields& M, const MotionParams& P, con
     __m128d cc[3];
     for (int d = 0; d < 3; ++d)
       cc[d] = _mm_cvtepi32_pd(_mm_cvttpd_epi32(_mm_min_pd(_mm_mul_pd(_mm_sub_pd(xx[d], lo[d]), inv[d]), last[d])));
-    const __m128i c = _mm_cvttpd_epi32(_mm_add_pd(_mm_add_pd(cc[0], _mm_mul_pd(nc0, cc[1])), _mm_mul_pd(nc01, cc[2])));
+    const __m128i c = _mm_cvttpd_epi32(
+        _mm_add_pd(_mm_add_pd(_mm_mul_pd(st0, cc[0]), _mm_mul_pd(st1, cc[1])), _mm_mul_pd(st2c, cc[2])));
     _mm_storel_epi64(reinterpret_cast<__m128i*>(cell + p), c);
     if (compare)
       diff = _mm_or_si128(diff, _mm_xor_si128(c, _mm_loadl_epi64(reinterpret_cast<const __m128i*>(old + p))));
@@ -380,7 +383,8 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
   for (int d = 0; d < Dim; ++d)
     lo[d] = _mm512_set1_pd(G.lo[d]), hi[d] = _mm512_set1_pd(G.hi[d]), inv[d] = _mm512_set1_pd(G.inv[d]),
     last[d] = _mm512_set1_pd(double(G.nc[d] - 1)), xlo[d] = _mm512_set1_pd(A.lo[d]);
-  const __m512d nc0 = _mm512_set1_pd(double(G.nc[0])), nc01 = _mm512_set1_pd(double(G.nc[0] * G.nc[1]));
+  const __m512d st0 = _mm512_set1_pd(double(G.st[0])), st1 = _mm512_set1_pd(double(G.st[1])),
+                st2c = _mm512_set1_pd(double(G.st[2]));
   __m512d d2 = _mm512_set1_pd(A.d2), st2 = _mm512_set1_pd(A.step2);
   __m256i diff = _mm256_setzero_si256();
   long p = b;
@@ -434,8 +438,8 @@ __attribute__((target("avx512f"))) long integrate_octets(const MotionFields& M, 
     for (int d = 0; d < Dim; ++d)
       cc[d] = _mm512_cvtepi32_pd(
           _mm512_cvttpd_epi32(_mm512_min_pd(_mm512_mul_pd(_mm512_sub_pd(xx[d], lo[d]), inv[d]), last[d])));
-    __m512d cn = _mm512_add_pd(cc[0], _mm512_mul_pd(nc0, cc[1]));
-    if constexpr (Dim == 3) cn = _mm512_add_pd(cn, _mm512_mul_pd(nc01, cc[2]));
+    __m512d cn = _mm512_add_pd(_mm512_mul_pd(st0, cc[0]), _mm512_mul_pd(st1, cc[1]));
+    if constexpr (Dim == 3) cn = _mm512_add_pd(cn, _mm512_mul_pd(st2c, cc[2]));
     const __m256i c = _mm512_cvttpd_epi32(cn);
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(cell + p), c);
     if (compare)

@@ -65,6 +65,9 @@ struct SceneSpec {
   // places) while they are at most this many; above, or 0, the counting sort. Engine tuning,
   // no config key; same bits.
   size_t resort_few_max = 64;
+  // 3D: the cells ordered with the axis of most cells slowest (setup_grid); false: x, y, z.
+  // Engine tuning, no config key; same bits.
+  bool cell_order_by_extent = true;
   double overlap_tolerance = 1e-3;     // initial overlap allowed, fraction of the smaller radius
   // Blow-up guard: an overlap above this fraction of the smaller radius stops the run.
   double max_overlap_fraction = 0.1;

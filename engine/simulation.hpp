@@ -56,6 +56,7 @@ class Simulation {
   virtual size_t pair_contact_count() const = 0;  // active contacts of the last step
   virtual size_t wall_contact_count() const = 0;
   virtual std::string law_name() const = 0;
+  virtual std::string cell_order() const = 0;  // the cells' axes, fastest first: "xyz", "xzy", ...
   virtual void set_wall_enabled(size_t wall, bool on) = 0;
   virtual bool wall_enabled(size_t wall) const = 0;
   virtual void remove_particles(const std::vector<char>& keep) = 0;  // by store index

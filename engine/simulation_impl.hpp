@@ -131,6 +131,7 @@ class SimulationT final : public Simulation {
   size_t pair_contact_count() const override { return active_pairs_; }
   size_t wall_contact_count() const override { return active_walls_; }
   std::string law_name() const override { return physics::law_name<Law>(); }
+  std::string cell_order() const override { return {char('x' + ax_[0]), char('x' + ax_[1]), char('x' + ax_[2])}; }
   void set_wall_enabled(size_t w, bool on) override {
     if (wall_on_.at(w) != on) energy_window_.clear();  // its contacts' energy goes or comes
     if (on && !wall_on_.at(w)) bound_valid_ = false;  // its overlaps appear (one going raises none)
@@ -363,6 +364,22 @@ class SimulationT final : public Simulation {
       ncell_[d] = (Dim == 2 && d == 2) ? 1 : std::max<long>(1, static_cast<long>(len / cs));
       inv_cell_[d] = ncell_[d] / len;
     }
+    // The cells' order: along ax_[0] fastest, then ax_[1], then ax_[2]. In 3D the axis of most
+    // cells is the slowest, so a layer of cells across it -- the farthest a partner lies ahead
+    // in the store, and the border between two threads' shares -- is the smallest: the 3D silo's
+    // 29 x 315 x 4 cells with z slowest put 1,421 of the second thread's 10,103 spheres in the
+    // first one's slots. Quasi-2D keeps x, then y. Any order gives the same bits.
+    ax_[0] = 0, ax_[1] = 1, ax_[2] = 2;
+    if (Dim == 3 && spec_.cell_order_by_extent) {
+      int slow = 2;
+      for (int d = 1; d >= 0; --d)
+        if (ncell_[d] > ncell_[slow]) slow = d;
+      for (int d = 0, k = 0; d < 3; ++d)
+        if (d != slow) ax_[k++] = d;
+      ax_[2] = slow;
+    }
+    stride_[ax_[0]] = 1, stride_[ax_[1]] = ncell_[ax_[0]], stride_[ax_[2]] = ncell_[ax_[0]] * ncell_[ax_[1]];
+    if (Dim == 2) stride_[2] = 0;
     const double ncells = double(ncell_[0]) * ncell_[1] * ncell_[2];
     if (ncells > 2e8)
       throw InputError("domain: " + std::to_string(ncells) +
@@ -382,7 +399,8 @@ class SimulationT final : public Simulation {
   ScanGrid scan_grid(bool track, bool compare) {
     ScanGrid G{};
     for (int d = 0; d < 3; ++d)
-      G.lo[d] = spec_.lo[d], G.hi[d] = spec_.hi[d], G.inv[d] = inv_cell_[d], G.nc[d] = ncell_[d];
+      G.lo[d] = spec_.lo[d], G.hi[d] = spec_.hi[d], G.inv[d] = inv_cell_[d], G.nc[d] = ncell_[d],
+      G.st[d] = stride_[d];
     G.track = track, G.compare = compare;
     G.row_of = row_of_.data(), G.x0 = x0_.data(), G.y0 = y0_.data(), G.z0 = z0_.data();
     G.old = cell_.data(), G.cell = cell_new_.data();
@@ -630,9 +648,10 @@ class SimulationT final : public Simulation {
     const double reach = (rmax + range_ + skin_) * (1.0 + 1e-12) + 1e-12;
     cell_walls_start_.assign(nc + 1, 0);
     cell_walls_.clear(), wall_cells_.clear();
-    const long nx = ncell_[0], ny = ncell_[1];
+    const long nf = ncell_[ax_[0]], nm = ncell_[ax_[1]];
     for (size_t c = 0; c < nc; ++c) {
-      const long idx[3] = {long(c) % nx, (long(c) / nx) % ny, long(c) / (nx * ny)};
+      long idx[3];
+      idx[ax_[0]] = long(c) % nf, idx[ax_[1]] = (long(c) / nf) % nm, idx[ax_[2]] = long(c) / (nf * nm);
       Vec3 blo, bhi;
       for (int d = 0; d < 3; ++d) {
         const double w = 1.0 / inv_cell_[d];
@@ -699,7 +718,9 @@ class SimulationT final : public Simulation {
     long K[3];
     for (int d = 0; d < 3; ++d)
       K[d] = (Dim == 2 && d == 2) ? 0 : std::max<long>(1, long(std::ceil(reach * inv_cell_[d] * (1.0 + 1e-12))));
-    const long nx = ncell_[0], ny = ncell_[1], nz = ncell_[2];
+    // Along the cells' order (ax_): f fastest, m, then s.
+    const int f = ax_[0], mid = ax_[1], sl = ax_[2];
+    const long nf = ncell_[f], nm = ncell_[mid], ns = ncell_[sl];
     // A superset of the step's test (r_i + r_j) + range, whatever the rounding, for skin 0.
     const double range_skin = (range_ + skin_) * (1.0 + 1e-12) + 1e-12 * rmax_;
     nb_tl_.resize(nt), row_cnt_.resize(size_t(nt));
@@ -723,18 +744,19 @@ class SimulationT final : public Simulation {
             if (dx * dx + dy * dy + dz * dz <= rr * rr) ab.push_back(a), ab.push_back(q);
           }
         };
-        const long cx = cell_coord(xp, 0), cy = cell_coord(yp, 1), cz = Dim == 3 ? cell_coord(zp, 2) : 0;
-        const long x0 = std::max<long>(cx - K[0], 0), x1 = std::min<long>(cx + K[0], nx - 1);
+        const long cc[3] = {cell_coord(xp, 0), cell_coord(yp, 1), Dim == 3 ? cell_coord(zp, 2) : 0};
+        const long cf = cc[f], cm = cc[mid], cs = cc[sl];
+        const long f0 = std::max<long>(cf - K[f], 0), f1 = std::min<long>(cf + K[f], nf - 1);
         const uint32_t c = cell_[p];
-        test_range(uint32_t(p + 1), cell_start_[c + std::min<long>(K[0], nx - 1 - cx) + 1]);
-        auto row = [&](long y, long z) {
-          if (y < 0 || y >= ny || z >= nz) return;
-          const long r0 = x0 + nx * (y + ny * z);
-          test_range(cell_start_[r0], cell_start_[r0 + (x1 - x0) + 1]);
+        test_range(uint32_t(p + 1), cell_start_[c + std::min<long>(K[f], nf - 1 - cf) + 1]);
+        auto row = [&](long y, long z) {  // the run of cells along f at (m, s) = (y, z)
+          if (y < 0 || y >= nm || z >= ns) return;
+          const long r0 = f0 + nf * (y + nm * z);
+          test_range(cell_start_[r0], cell_start_[r0 + (f1 - f0) + 1]);
         };
-        for (long y = cy + 1; y <= cy + K[1]; ++y) row(y, cz);
-        for (long z = cz + 1; z <= cz + K[2]; ++z)
-          for (long y = cy - K[1]; y <= cy + K[1]; ++y) row(y, z);
+        for (long y = cm + 1; y <= cm + K[mid]; ++y) row(y, cs);
+        for (long z = cs + 1; z <= cs + K[sl]; ++z)
+          for (long y = cm - K[mid]; y <= cm + K[mid]; ++y) row(y, z);
       }
       ab.swap(nb_tl_[t]);
     });
@@ -1910,6 +1932,8 @@ class SimulationT final : public Simulation {
   std::vector<char> wall_on_;
   // grid
   long ncell_[3] = {1, 1, 1};
+  int ax_[3] = {0, 1, 2};      // the cells' axes, fastest first (setup_grid)
+  long stride_[3] = {1, 1, 1};  // cell = sum of stride_[d] x the cell coordinate along d
   double inv_cell_[3] = {1, 1, 1};
   double range_ = 0;
   double rmax_ = 0;

@@ -261,6 +261,7 @@ RunOutcome drive(RunContext& ctx) {
       .num("dt_fraction_of_rayleigh", rc.dt_fraction)
       .num("rayleigh_dt_s", rc.rayleigh_dt)
       .str("contact_law", sim.law_name())
+      .str("cell_order", sim.cell_order())
       .integer("dimension", rc.scene.dim)
       .integer("pair_contacts", int64_t(sim.pair_contact_count()))
       .integer("wall_contacts", int64_t(sim.wall_contact_count()))

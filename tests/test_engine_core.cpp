@@ -177,6 +177,46 @@ TEST(Detection, NeighbourListGivesTheSameBitsForAnySkin) {
   }
 }
 
+// 3D cells are ordered with the axis of most cells slowest (setup_grid). The pairs found
+// equal brute force in boxes long along x, y and z (each order, with the tie a cube keeps), and
+// the 3D silo (29 x 315 x 4 cells: x, z, y) steps to the same bits in either order, at 1 and 2
+// threads.
+TEST(Detection, CellOrderChangesNoBit) {
+  struct Box {
+    double lx, ly, lz;
+    const char* order;
+  };
+  for (const Box b : {Box{5, 1, 1, "yzx"}, Box{1, 5, 1, "xzy"}, Box{1, 1, 5, "xyz"}, Box{3, 3, 3, "xyz"}}) {
+    SceneSpec s = random_scene(3, 2500, 7);
+    const Vec3 scale(b.lx, b.ly, b.lz);
+    for (auto& p : s.particles) p.x = p.x.cwiseProduct(scale) / 3.0;
+    s.hi = s.hi.cwiseProduct(scale) / 3.0;
+    auto sim = make_simulation(s);
+    sim->run(1, {});
+    EXPECT_EQ(sim->cell_order(), b.order);
+    const ContactState c = sim->export_contacts(false);
+    std::set<std::pair<uint32_t, uint32_t>> found;
+    for (size_t k = 0; k < c.a.size(); ++k) found.insert({c.a[k], c.b[k]});
+    const auto expected = brute_force_pairs(s);
+    EXPECT_GT(expected.size(), 100u) << b.order;
+    EXPECT_EQ(found, expected) << "box " << b.lx << " x " << b.ly << " x " << b.lz;
+  }
+  auto rc = io::load_config(GRANARIA_SOURCE_DIR "/configs/hard3d.toml", {});
+  std::string ref;
+  for (const bool by_extent : {false, true})
+    for (const int threads : {1, 2}) {
+      omp_set_num_threads(threads);
+      rc.scene.cell_order_by_extent = by_extent;
+      auto sim = make_simulation(rc.scene);
+      sim->run(300, {});
+      EXPECT_EQ(sim->cell_order(), by_extent ? "xzy" : "xyz");
+      const std::string d = state_digest(*sim);
+      if (ref.empty()) ref = d;
+      EXPECT_EQ(d, ref) << (by_extent ? "by extent" : "x, y, z") << ", " << threads << " thread(s)";
+    }
+  omp_set_num_threads(2);
+}
+
 // Three threads (more than the cores here): the pair loop's cost-balanced shares and every
 // region's blocks split unevenly, and no bit changes (2D Hertz + M&D, 2D JKR + Thornton with
 // removals, 3D). A mutation dropping the first block of the third share fails it.

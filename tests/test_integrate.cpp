@@ -73,6 +73,7 @@ ScanGrid grid(State& s, bool track, bool compare) {
   const double lo[3] = {0, 0, 0}, hi[3] = {0.2, 0.5, 0.01};
   const long nc[3] = {7, 17, 1};
   for (int d = 0; d < 3; ++d) G.lo[d] = lo[d], G.hi[d] = hi[d], G.nc[d] = nc[d], G.inv[d] = nc[d] / (hi[d] - lo[d]);
+  G.st[0] = 1, G.st[1] = nc[0], G.st[2] = 0;  // quasi-2D: x, then y
   G.track = track, G.compare = compare;
   G.row_of = s.row_of.data(), G.x0 = s.x0.data(), G.y0 = s.y0.data(), G.z0 = nullptr;
   G.old = s.old.data(), G.cell = s.cell.data();
@@ -310,6 +311,8 @@ State3 make_state3(long n, unsigned seed) {
 ScanGrid grid3(State3& s, bool track, bool compare) {
   ScanGrid G{};
   for (int d = 0; d < 3; ++d) G.lo[d] = 0, G.hi[d] = kHi3[d], G.nc[d] = kNc3[d], G.inv[d] = kNc3[d] / kHi3[d];
+  // The engine's order for these cells: y (the most) slowest, so x, then z, then y.
+  G.st[0] = 1, G.st[2] = kNc3[0], G.st[1] = kNc3[0] * kNc3[2];
   G.track = track, G.compare = compare;
   G.row_of = s.row_of.data(), G.x0 = s.x0[0].data(), G.y0 = s.x0[1].data(), G.z0 = s.x0[2].data();
   G.old = s.old.data(), G.cell = s.cell.data();
@@ -336,10 +339,10 @@ TEST(Integrate, Dispatched3DFormMatchesTheScalarFormAndFindsTheEdgeCases) {
   integrate_block<3>(s.fields(), MotionParams{1e-6, 0.0, false}, G, 0, 64, false, A);
   EXPECT_EQ(A.bad, 20);   // NaN f_z (31 and 33 have infinite torques)
   EXPECT_EQ(A.sbad, 10);  // z < lo
-  EXPECT_EQ(s.cell[7] / (7u * 17u), 4u);  // z == hi: the last layer
-  EXPECT_EQ(s.cell[8] / (7u * 17u), 0u);  // z == lo: the first
+  EXPECT_EQ(s.cell[7] / 7u % 5u, 4u);     // z == hi: the last layer (cell = x + 7 z + 35 y)
+  EXPECT_EQ(s.cell[8] / 7u % 5u, 0u);     // z == lo: the first
   EXPECT_EQ(s.cell[5] % 7u, 6u);          // x == hi: the last column
-  EXPECT_EQ(s.cell[6] / 7u % 17u, 16u);   // y == hi: the last row
+  EXPECT_EQ(s.cell[6] / 35u, 16u);        // y == hi: the last row
   EXPECT_EQ(s.cell[13], 0u);              // outside in y
   EXPECT_EQ(A.lo[2], -0.01);
   EXPECT_GT(A.d2, 0.0);
