@@ -26,6 +26,12 @@ int sh(const std::string& cmd) {
   return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
 }
 
+int cpus_available() {  // in this process's affinity mask
+  cpu_set_t mask;
+  CPU_ZERO(&mask);
+  return sched_getaffinity(0, sizeof mask, &mask) == 0 ? CPU_COUNT(&mask) : 0;
+}
+
 std::string read(const fs::path& p) {
   std::ifstream f(p);
   std::stringstream s;
@@ -182,10 +188,7 @@ TEST(Cli, BenchSpeedupIsTheMedianOfTheRoundsRatios) {
 // capacity_efficiency is the median over the rounds of its rate over the two pinned rates'
 // sum in the same round (the 1-thread row has none: its CPU is not known).
 TEST(Cli, BenchCpuCapacityIsTheTeamsRateOverItsCpusSummedRates) {
-  cpu_set_t mask;
-  CPU_ZERO(&mask);
-  if (sched_getaffinity(0, sizeof mask, &mask) != 0 || CPU_COUNT(&mask) < 2)
-    GTEST_SKIP() << "fewer than 2 CPUs available to this process";
+  if (cpus_available() < 2) GTEST_SKIP() << "fewer than 2 CPUs available to this process";
   const fs::path d = tmpdir("bench_capacity");
   fs::create_directories(d);
   const fs::path js = d / "bench.json";
@@ -329,10 +332,7 @@ TEST(Cli, EnergyGuardStopsAtTheSameStepWithTheSameFiguresAt1And2Threads) {
 }
 
 TEST(Cli, BoundThreadsRunOnDifferentCpus) {
-  cpu_set_t mask;
-  CPU_ZERO(&mask);
-  if (sched_getaffinity(0, sizeof mask, &mask) != 0 || CPU_COUNT(&mask) < 2)
-    GTEST_SKIP() << "fewer than 2 CPUs available to this process";
+  if (cpus_available() < 2) GTEST_SKIP() << "fewer than 2 CPUs available to this process";
   const fs::path d = tmpdir("bind");
   fs::create_directories(d);
   const std::string log = (d / "log").string();
