@@ -164,6 +164,7 @@ int run_bench(const BenchOptions& opt) {
           CPU_SET(cpus[job - nt], &one);
           if (sched_setaffinity(0, sizeof one, &one) != 0) {
             std::fprintf(stderr, "granaria bench: --cpu-capacity: cannot pin a thread to CPU %d\n", cpus[job - nt]);
+            fs::remove_all(tmp);
             return 1;
           }
           pinned[job - nt].push_back(run_once(rc, 1, opt.steps, tmp.string()));
