@@ -1,7 +1,15 @@
 // Bad input is rejected before the run starts, with a message naming the key and the file.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <set>
 #include <string>
+#include <vector>
+
+#include <toml++/toml.h>
 
 #include "engine/errors.hpp"
 #include "io/config.hpp"
@@ -141,4 +149,74 @@ TEST(Config, SyntaxErrorNamesLineAndColumn) {
 TEST(Config, SetOverrideReachesNestedArrayElements) {
   const auto rc = io::load_config_text(kBase, "test.toml", {"particles.explicit.1.radius=4e-4", "walls.0.material=\"glass\""});
   EXPECT_DOUBLE_EQ(rc.scene.particles[1].radius, 4e-4);
+}
+
+// Every key of every shipped config (and a test's, for explicit particles), as resolved (defaults written back: every key the loader
+// read), has a row in its table's section of docs/config.md: a key added to the loader and to
+// a config but not to the reference fails here, naming it.
+TEST(Config, EveryResolvedKeyOfTheShippedConfigsIsDocumented) {
+  std::ifstream in(GRANARIA_SOURCE_DIR "/docs/config.md");
+  ASSERT_TRUE(in) << "docs/config.md";
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  // The row of `key` in the section headed `[table]` or `[[table]]` (up to the next heading),
+  // or "" if there is none.
+  auto heading = [](const std::string& l, const std::string& table) {
+    return !l.empty() && l[0] == '#' &&
+           (l.find("`[" + table + "]`") != std::string::npos || l.find("`[[" + table + "]]`") != std::string::npos);
+  };
+  auto row = [&](const std::string& table, const std::string& key) -> std::string {
+    bool in_section = false;
+    for (const std::string& l : lines) {
+      if (!l.empty() && l[0] == '#') {
+        in_section = heading(l, table);
+        continue;
+      }
+      if (in_section && l.rfind("| ", 0) == 0 && l.substr(0, l.find('|', 1)).find("`" + key + "`") != std::string::npos)
+        return l;
+    }
+    return "";
+  };
+  auto has_section = [&](const std::string& table) {
+    return std::any_of(lines.begin(), lines.end(), [&](const std::string& l) { return heading(l, table); });
+  };
+  std::vector<std::filesystem::path> files;
+  for (const char* dir : {"/configs", "/configs/tradeoff"})
+    for (const auto& e : std::filesystem::directory_iterator(std::string(GRANARIA_SOURCE_DIR) + dir))
+      if (e.path().extension() == ".toml") files.push_back(e.path());
+  ASSERT_GE(files.size(), 8u);
+  std::sort(files.begin(), files.end());
+  files.push_back(GRANARIA_SOURCE_DIR "/tests/centre_on_centre.toml");  // [[particles.explicit]]
+  size_t keys = 0;
+  std::set<std::string> missing;
+  std::function<void(const toml::table&, const std::string&)> walk = [&](const toml::table& t, const std::string& path) {
+    for (const auto& [k, v] : t) {
+      const std::string key(k.str());
+      const std::string sub = path.empty() ? key : path + "." + key;
+      const auto* a = v.as_array();
+      if (const auto* tt = v.as_table()) {
+        walk(*tt, sub);
+      } else if (a && !a->empty() && a->front().is_table() && has_section(sub)) {
+        for (const auto& e : *a) walk(*e.as_table(), sub);
+      } else if (a && !a->empty() && a->front().is_table()) {
+        // An array of inline tables documented in its key's row (`classes`: `{diameter, count}`).
+        const std::string r = path.empty() ? "" : row(path, key);
+        for (const auto& e : *a)
+          for (const auto& [ik, iv] : *e.as_table()) {
+            ++keys;
+            if (r.empty() || r.find(std::string(ik.str())) == std::string::npos)
+              missing.insert(sub + "." + std::string(ik.str()));
+          }
+      } else {
+        ++keys;
+        if (path.empty() || row(path, key).empty()) missing.insert(sub);
+      }
+    }
+  };
+  for (const auto& f : files) {
+    const auto rc = io::load_config(f, {});
+    walk(toml::parse(rc.resolved_toml), "");
+  }
+  EXPECT_GT(keys, 100u);
+  for (const std::string& m : missing) ADD_FAILURE() << "docs/config.md has no row for '" << m << "'";
 }
