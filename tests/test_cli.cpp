@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -382,4 +383,43 @@ TEST(SizeScaling, TiledBedCopiesEvolveAsTheOriginal) {
   EXPECT_GT(ke1, 0);
   EXPECT_NEAR(ke2 / (4 * ke1), 1.0, 1e-6);
   fs::remove_all(d);
+}
+
+// Every option of every subcommand's --help, and every bench scene it lists, is in that
+// subcommand's section of docs/cli.md (headed "## `granaria SUB", up to the next "## ").
+TEST(Cli, EveryOptionOfEverySubcommandIsInDocsCli) {
+  const std::string doc = read(fs::path(GRANARIA_SOURCE_DIR) / "docs" / "cli.md");
+  ASSERT_FALSE(doc.empty());
+  auto capture = [](const std::string& cmd) {
+    std::string out;
+    if (FILE* p = ::popen((cmd + " 2>&1").c_str(), "r")) {
+      char buf[4096];
+      for (size_t k; (k = std::fread(buf, 1, sizeof buf, p)) > 0;) out.append(buf, k);
+      ::pclose(p);
+    }
+    return out;
+  };
+  size_t options = 0;
+  for (const std::string sub : {"run", "resume", "info", "validate", "bench"}) {
+    const size_t at = doc.find("## `granaria " + sub);
+    ASSERT_NE(at, std::string::npos) << "docs/cli.md has no section for granaria " << sub;
+    const size_t end = doc.find("\n## ", at + 1);
+    const std::string section = doc.substr(at, end == std::string::npos ? std::string::npos : end - at);
+    const std::string help = capture(bin + " " + sub + " --help");
+    std::istringstream lines(help);
+    const std::regex opt(R"(^\s+(?:-[a-z],)?(--[a-z][a-z-]*))");
+    for (std::string l; std::getline(lines, l);) {
+      std::smatch m;
+      if (!std::regex_search(l, m, opt) || m[1] == "--help") continue;
+      ++options;
+      EXPECT_NE(section.find(m[1].str()), std::string::npos) << "granaria " << sub << " " << m[1] << " is not in docs/cli.md";
+      if (sub == "bench" && m[1] == "--scene") {
+        const std::string list = l.substr(l.find(':') + 1);
+        std::regex name("[a-z0-9-]+");
+        for (auto it = std::sregex_iterator(list.begin(), list.end(), name); it != std::sregex_iterator(); ++it)
+          EXPECT_NE(section.find(it->str()), std::string::npos) << "bench scene " << it->str() << " is not in docs/cli.md";
+      }
+    }
+  }
+  EXPECT_GE(options, 14u);  // run 5, resume 2, validate 1, bench 8
 }
