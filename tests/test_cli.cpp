@@ -17,6 +17,7 @@
 
 #include "io/bench.hpp"
 #include "physics/lanes.hpp"  // cpu_has_eight_lanes
+#include "summary_keys.hpp"
 
 namespace fs = std::filesystem;
 
@@ -81,6 +82,7 @@ TEST(Cli, QuickSceneDigestIsTheSameFor1And2Threads) {
   EXPECT_NE(s1.find("\"threads\": 1"), std::string::npos);
   EXPECT_NE(s2.find("\"threads\": 2"), std::string::npos);
   EXPECT_NE(s1.find("\"forces_s\": "), std::string::npos);  // the phase times (docs/cli.md)
+  EXPECT_EQ(granaria::testing_docs::undocumented_summary_keys(s1), "") << "summary.json keys not in docs/cli.md";
   EXPECT_TRUE(fs::exists(d / "t1" / "config.toml"));
   EXPECT_TRUE(fs::exists(d / "t1" / "run.log"));
   fs::remove_all(d);
@@ -278,6 +280,7 @@ TEST(Cli, TimeStepFarAboveRayleighEndsInBlowUpErrorWithoutNaN) {
   EXPECT_EQ(s.find("inf\""), std::string::npos);
   // The diagnostic checkpoint: the last completed step, verified, finite, away from the
   // checkpoints resume uses, and named in the summary.
+  EXPECT_EQ(granaria::testing_docs::undocumented_summary_keys(s), "") << "summary.json keys not in docs/cli.md";
   const std::string diag = json_string(s, "diagnostic_checkpoint");
   ASSERT_FALSE(diag.empty()) << s;
   EXPECT_NE(diag.find("/blowup/checkpoints/ckpt_"), std::string::npos) << diag;

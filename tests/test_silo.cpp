@@ -20,6 +20,7 @@
 #include "io/runner.hpp"
 #include "io/silo.hpp"
 #include "scratch.hpp"
+#include "summary_keys.hpp"
 
 using namespace granaria;
 namespace fs = std::filesystem;
@@ -178,6 +179,8 @@ TEST(Silo, FillSettlesAndKeepsContactHistory) {
   EXPECT_TRUE(tangential) << "the packing lost its tangential history";
   EXPECT_GT(pk.bed_height_m, 0.005);
   EXPECT_LT(pk.bed_height_m, 0.02);
+  EXPECT_EQ(testing_docs::undocumented_summary_keys(slurp(p.parent_path() / "summary.json")), "")
+      << "summary.json keys not in docs/cli.md or docs/config.md";
 }
 
 TEST(Silo, WideOrificeDischargesEverythingExactly) {
@@ -187,6 +190,7 @@ TEST(Silo, WideOrificeDischargesEverythingExactly) {
                        dir.string());
   ASSERT_EQ(out.exit_reason, "empty");
   const std::string j = slurp(dir / "summary.json");
+  EXPECT_EQ(testing_docs::undocumented_summary_keys(j), "") << "summary.json keys not in docs/cli.md or docs/config.md";
   const double m0 = std::stod(json_value(j, "initial_mass_kg"));
   const auto d = csv(dir / "discharge.csv");
   ASSERT_GT(d.size(), 3u);
