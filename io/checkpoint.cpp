@@ -26,6 +26,7 @@
 #include <toml++/toml.h>
 
 #include "engine/errors.hpp"
+#include "io/silo_h5.hpp"
 
 namespace fs = std::filesystem;
 
@@ -288,6 +289,13 @@ std::string hash_body(int fd, uint64_t size) {
   return h.hex();
 }
 
+// The header in the user block: the file's length and the SHA-256 of the rest.
+std::string header_text(uint64_t size, const std::string& body_sha256) {
+  std::string hdr = std::string(kHeaderMagic) + "length " + std::to_string(size) + "\nsha256 " + body_sha256 + "\n";
+  hdr.resize(kUserBlock, '\0');
+  return hdr;
+}
+
 // Writes the header into the user block of a closed HDF5 file and fsyncs it.
 void seal(const std::string& path) {
   const int fd = ::open(path.c_str(), O_RDWR);
@@ -297,13 +305,11 @@ void seal(const std::string& path) {
   const uint64_t size = uint64_t(st.st_size);
   std::string hdr;
   try {
-    hdr = std::string(kHeaderMagic) + "length " + std::to_string(size) + "\nsha256 " +
-          hash_body(fd, size) + "\n";
+    hdr = header_text(size, hash_body(fd, size));
   } catch (...) {
     ::close(fd);
     throw;
   }
-  hdr.resize(kUserBlock, '\0');
   const bool ok = ::pwrite(fd, hdr.data(), hdr.size(), 0) == ssize_t(hdr.size()) && ::fsync(fd) == 0;
   ::close(fd);
   if (!ok) throw std::runtime_error("cannot write the header of " + path);
@@ -611,11 +617,12 @@ std::string write_checkpoint(const std::string& run_dir, const Simulation& sim,
     fs::remove(tmp, ec);
     throw std::runtime_error("cannot write checkpoint " + tmp + ": " + what);
   };
+  // Built in memory, then written (h5::create_memory_file: HDF5 does no file I/O).
+  std::vector<unsigned char> img;
   {
     Hid fcpl(H5Pcreate(H5P_FILE_CREATE), H5Pclose);
     H5Pset_userblock(fcpl, kUserBlock);
-    Hid file(H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, fcpl, H5P_DEFAULT), H5Fclose);
-    if (!file.ok()) fail("H5Fcreate failed");
+    Hid file(h5::create_memory_file(fcpl), H5Fclose);
     Hid lcpl(H5Pcreate(H5P_LINK_CREATE), H5Pclose);
     H5Pset_create_intermediate_group(lcpl, 1);
     for (const char* g : {"/recorders"}) {
@@ -676,13 +683,15 @@ std::string write_checkpoint(const std::string& run_dir, const Simulation& sim,
     write_num_attr<uint64_t>(file, "pair_contact_count", pc.a.size());
     write_num_attr<uint64_t>(file, "wall_contact_count", wc.a.size());
     write_string_attr(file, "checksum_sha256", checksum);
-    if (H5Fflush(file, H5F_SCOPE_GLOBAL) < 0) fail("H5Fflush failed");
-    if (H5Fclose(file.release()) < 0) fail("H5Fclose failed");
+    img = h5::take_image(file.release());
   }
+  // The file: the header in the user block, then the image (what follows the user block).
+  Sha256 body;
+  body.update(img.data(), img.size());
   try {
-    seal(tmp);  // header + fsync of the file
+    h5::write_image(tmp, header_text(kUserBlock + img.size(), body.hex()), img);  // and fsync
   } catch (const std::exception& e) {
-    fail(e.what());
+    throw std::runtime_error(std::string("cannot write checkpoint: ") + e.what());
   }
   test_pause();
   fs::rename(tmp, final_path, ec);

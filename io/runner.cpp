@@ -5,7 +5,9 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <ctime>
 #include <filesystem>
 #include <fstream>
@@ -45,9 +47,15 @@ void write_file_atomic(const std::string& path, const std::string& text) {
   const fs::path tmp = p.string() + ".tmp";
   {
     std::ofstream o(tmp, std::ios::trunc);
-    if (!o) throw InputError("cannot write " + tmp.string());
+    if (!o) throw InputError("cannot write " + tmp.string() + ": " + std::strerror(errno));
     o << text;
-    if (!o) throw InputError("cannot write " + tmp.string());
+    o.close();  // a full disk fails here, when the buffer is written
+    if (!o) {
+      const std::string why = std::strerror(errno);
+      std::error_code ec;
+      fs::remove(tmp, ec);
+      throw InputError("cannot write " + tmp.string() + ": " + why);
+    }
   }
   fs::rename(tmp, p);
 }

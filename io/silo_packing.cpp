@@ -3,10 +3,17 @@
 // bed_height_m; /particles/<field> (n); /contacts/pairs and /contacts/walls with datasets a, b
 // (uint32) and one float64 dataset per history column (attribute "unit"), plus the attribute
 // "columns" listing the column names in the law's order.
+#include <fcntl.h>
 #include <hdf5.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
 #include <numeric>
+#include <stdexcept>
 #include <unordered_map>
 
 #include "engine/errors.hpp"
@@ -30,11 +37,52 @@ hid_t untimed(hid_t cls) {
 }
 }  // namespace
 
-hid_t create_file(const std::string& path) {
+hid_t create_memory_file(hid_t fcpl) {
+  static std::atomic<unsigned> serial{0};  // core files are named; any unique name will do
+  const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+  check(fapl, "H5Pcreate");
+  check(H5Pset_fapl_core(fapl, size_t(1) << 20, 0), "H5Pset_fapl_core");
+  const std::string name = "granaria-memory-" + std::to_string(serial++);
+  const hid_t f = H5Fcreate(name.c_str(), H5F_ACC_TRUNC, fcpl, fapl);
+  H5Pclose(fapl);
+  if (f < 0) throw InputError("HDF5: cannot create a file in memory");
+  return f;
+}
+hid_t create_file() {
   const hid_t fcpl = untimed(H5P_FILE_CREATE);  // the root group's times
-  const hid_t f = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl, H5P_DEFAULT);
+  const hid_t f = create_memory_file(fcpl);
   H5Pclose(fcpl);
   return f;
+}
+std::vector<unsigned char> take_image(hid_t file) {
+  std::vector<unsigned char> img;
+  const ssize_t n = H5Fflush(file, H5F_SCOPE_GLOBAL) < 0 ? -1 : H5Fget_file_image(file, nullptr, 0);
+  if (n >= 0) img.resize(size_t(n));
+  const bool ok = n >= 0 && H5Fget_file_image(file, img.data(), img.size()) == n;
+  const bool closed = H5Fclose(file) >= 0;  // in memory: no I/O to fail
+  if (!ok || !closed) throw InputError("HDF5: cannot take the image of a file built in memory");
+  return img;
+}
+void write_image(const std::string& path, const std::string& prefix, const std::vector<unsigned char>& image) {
+  auto fail = [&](const char* what, int fd) {
+    const std::string why = std::strerror(errno);
+    if (fd >= 0) ::close(fd);
+    std::error_code ec;
+    std::filesystem::remove(path, ec);
+    throw std::runtime_error(std::string("cannot ") + what + " " + path + ": " + why);
+  };
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) fail("create", -1);
+  for (const auto& [p, size] : {std::pair{static_cast<const void*>(prefix.data()), prefix.size()},
+                                 std::pair{static_cast<const void*>(image.data()), image.size()}})
+    for (size_t done = 0; done < size;) {
+      const ssize_t k = ::write(fd, static_cast<const char*>(p) + done, size - done);
+      if (k < 0 && errno == EINTR) continue;
+      if (k <= 0) fail("write", fd);
+      done += size_t(k);
+    }
+  if (::fsync(fd) != 0) fail("sync", fd);
+  if (::close(fd) != 0) fail("close", -1);
 }
 hid_t create_group(hid_t loc, const std::string& name) {
   const hid_t gcpl = untimed(H5P_GROUP_CREATE);
@@ -178,8 +226,7 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
   std::iota(order.begin(), order.end(), size_t(0));
   std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return P.id[a] < P.id[b]; });
   const std::string tmp = path + ".tmp";
-  hid_t f = h5::create_file(tmp);
-  if (f < 0) throw InputError("cannot create packing file " + tmp);
+  hid_t f = h5::create_file();
   h5::attr_str(f, "format", "granaria-packing");
   h5::attr_num(f, "version", 1);
   h5::attr_num(f, "dim", sim.scene().dim);
@@ -206,8 +253,14 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
   hid_t cw = h5::create_group(c, "walls");
   write_contacts(cw, sim.export_contacts(true));
   H5Gclose(cw), H5Gclose(c);
-  H5Fclose(f);
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw InputError("cannot rename " + tmp);
+  const std::vector<unsigned char> img = h5::take_image(f);
+  try {
+    h5::write_image(tmp, "", img);
+  } catch (const std::runtime_error& e) {
+    throw InputError(std::string("packing file: ") + e.what());
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0)
+    throw InputError("cannot rename " + tmp + ": " + std::strerror(errno));
 }
 
 Packing load_packing(const std::string& path) {

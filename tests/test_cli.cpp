@@ -426,3 +426,25 @@ TEST(Cli, EveryOptionOfEverySubcommandIsInDocsCli) {
   }
   EXPECT_GE(options, 14u);  // run 5, resume 2, validate 1, bench 8
 }
+
+// A checkpoint that cannot be written (here: past a file-size limit, EFBIG, as a full disk
+// gives ENOSPC) is logged with the system's reason and the run goes on to its end: exit 0,
+// the summary and the same digest as a run without the limit, and no partial file left. HDF5
+// writing the file itself had kept it open after the failed flush and crashed at exit (139).
+TEST(Cli, CheckpointsThatCannotBeWrittenLeaveTheRunToEndNormally) {
+  const fs::path d = tmpdir("fsize");
+  const std::string args = " run " + quick + " --threads 1 --set run.steps=20000 --set checkpoint.every_steps=10000 --out ";
+  ASSERT_EQ(sh(bin + args + (d / "free").string()), 0);
+  // 60 KiB: config, log and summary fit, a 90 KB checkpoint does not; SIGXFSZ ignored, so the
+  // write fails with EFBIG instead of killing the process.
+  EXPECT_EQ(sh("sh -c \"trap '' XFSZ; ulimit -f 60; exec " + bin + args + (d / "limited").string() + "\""), 0);
+  const std::string s = read(d / "limited" / "summary.json");
+  EXPECT_EQ(json_string(s, "exit_reason"), "completed") << s;
+  EXPECT_EQ(json_string(s, "state_digest"), json_string(read(d / "free" / "summary.json"), "state_digest"));
+  EXPECT_NE(s.find("\"checkpoints_written\": 0"), std::string::npos) << s;
+  EXPECT_NE(read(d / "limited" / "run.log").find("checkpoint at step 10000 failed: cannot write checkpoint: cannot write "),
+            std::string::npos) << read(d / "limited" / "run.log");
+  EXPECT_NE(read(d / "limited" / "run.log").find("File too large"), std::string::npos);
+  EXPECT_TRUE(fs::is_empty(d / "limited" / "checkpoints"));
+  fs::remove_all(d);
+}
