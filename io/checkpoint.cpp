@@ -552,7 +552,8 @@ std::vector<std::string> list_checkpoints(const std::string& run_dir) {
 
 std::string write_checkpoint(const std::string& run_dir, const Simulation& sim,
                              const RunConfig& rc,
-                             const std::vector<std::unique_ptr<Recorder>>& recorders, int keep) {
+                             const std::vector<std::unique_ptr<Recorder>>& recorders, int keep,
+                             uint64_t end_step) {
   hdf5_quiet();
   const fs::path dir = checkpoint_dir(run_dir);
   fs::create_directories(dir);
@@ -671,6 +672,7 @@ std::string write_checkpoint(const std::string& run_dir, const Simulation& sim,
     write_string_attr(file, "config_sha256", sha256_hex(rc.resolved_toml));
     write_string_attr(file, "created_utc", utc_now());
     write_num_attr<uint64_t>(file, "step", step);
+    write_num_attr<uint64_t>(file, "end_step", end_step);
     write_num_attr<double>(file, "time_s", sim.time());
     write_num_attr<double>(file, "dt_s", sim.dt());
     write_num_attr<uint64_t>(file, "particle_count", P.size());
@@ -744,6 +746,8 @@ Checkpoint read_checkpoint(const std::string& path) {
     const auto m0 = read_num_attr<double>(file, "initial_mass_kg");
     if (!n0 || !m0) fail("root attribute 'initial_particle_count' or 'initial_mass_kg' missing");
     ck.initial_particle_count = *n0, ck.initial_mass_kg = *m0;
+    // Since session 31; earlier files leave it 0 (resume then ends at run.steps).
+    if (const auto e = read_num_attr<uint64_t>(file, "end_step")) ck.end_step = *e;
   }
 
   std::map<std::string, Blob> data;
@@ -986,6 +990,7 @@ std::string checkpoint_info(const std::string& path, bool* verifies) {
       << "created_utc: " << ck.created_utc << "\n"
       << "law: " << ck.law << "\n"
       << "step: " << ck.step << "\n"
+      << "end_step: " << (ck.end_step ? std::to_string(ck.end_step) : std::string("not recorded")) << "\n"
       << "time_s: " << ck.time << "\n"
       << "dt_s: " << ck.dt << "\n"
       << "particles: " << ck.particles.size() << "\n"
@@ -1047,7 +1052,9 @@ RunOutcome resume_run(const std::string& run_dir, const ResumeOptions& opt) {
   const auto neutral = check_checkpoint_fits(*ck, rc, *sim);
   auto recorders = make_recorders(rc, run_dir);
   restore_checkpoint(*ck, *sim, recorders);
-  const uint64_t total = opt.steps >= 0 ? uint64_t(opt.steps) : rc.steps;
+  // By default a run stopped before its end (a signal, a crash) goes on to the end it was
+  // started for (its --steps, else run.steps); one that reached it, to run.steps.
+  const uint64_t total = opt.steps >= 0 ? uint64_t(opt.steps) : (ck->end_step > ck->step ? ck->end_step : rc.steps);
   if (total < ck->step)
     throw InputError(ck->path + ": the checkpoint is at step " + std::to_string(ck->step) +
                      ", past the requested end step " + std::to_string(total));
@@ -1075,8 +1082,9 @@ RunOutcome resume_run(const std::string& run_dir, const ResumeOptions& opt) {
 
 CheckpointCadence::CheckpointCadence(const RunConfig& rc, std::string run_dir,
                                      std::shared_ptr<spdlog::logger> log,
-                                     const std::vector<std::unique_ptr<Recorder>>& recorders)
-    : rc_(rc), dir_(std::move(run_dir)), log_(std::move(log)), recorders_(recorders),
+                                     const std::vector<std::unique_ptr<Recorder>>& recorders,
+                                     uint64_t end_step)
+    : rc_(rc), dir_(std::move(run_dir)), log_(std::move(log)), recorders_(recorders), end_step_(end_step),
       last_wall_(now_s()) {}
 
 void CheckpointCadence::after_step(const Simulation& sim) {
@@ -1090,7 +1098,7 @@ std::string CheckpointCadence::write_now(const Simulation& sim) {
   if (sim.step() == last_step_) return last_path_;
   const double t0 = now_s();
   try {
-    last_path_ = write_checkpoint(dir_, sim, rc_, recorders_, rc_.checkpoint.keep);
+    last_path_ = write_checkpoint(dir_, sim, rc_, recorders_, rc_.checkpoint.keep, end_step_);
   } catch (const std::exception& e) {
     log_->error("checkpoint at step {} failed: {}", sim.step(), e.what());
     last_wall_ = now_s();

@@ -43,6 +43,7 @@ struct Checkpoint {
   int format_version = 0;
   std::string program_version, law, config_text, config_sha256, created_utc, checksum_sha256;
   uint64_t step = 0;
+  uint64_t end_step = 0;  // the step the run that wrote it was to end at (0: not recorded)
   double time = 0, dt = 0;
   uint64_t initial_particle_count = 0;  // of the scene (ids < this)
   double initial_mass_kg = 0;           // of the scene's particles (for the discharged fraction)
@@ -59,11 +60,13 @@ std::string checkpoint_file_name(uint64_t step);
 std::vector<std::string> list_checkpoints(const std::string& run_dir);
 
 // Writes DIR/checkpoints/ckpt_<step>.h5 atomically and keeps the newest `keep`; returns the path.
+// end_step: the step the run is to end at (`--steps`, else run.steps), for resume's default.
 // Test hook: env GRANARIA_TEST_PAUSE_IN_CHECKPOINT_WRITE=<seconds> sleeps between the fsync of
 // the temporary file and the rename.
 std::string write_checkpoint(const std::string& run_dir, const Simulation& sim,
                              const RunConfig& rc,
-                             const std::vector<std::unique_ptr<Recorder>>& recorders, int keep);
+                             const std::vector<std::unique_ptr<Recorder>>& recorders, int keep,
+                             uint64_t end_step);
 
 // Reads and verifies a checkpoint (header checksum, format, structure, dataset checksum).
 // Throws InputError("<path>: <reason>").
@@ -103,7 +106,7 @@ RunOutcome resume_run(const std::string& run_dir, const ResumeOptions& opt);
 class CheckpointCadence {
  public:
   CheckpointCadence(const RunConfig& rc, std::string run_dir, std::shared_ptr<spdlog::logger> log,
-                    const std::vector<std::unique_ptr<Recorder>>& recorders);
+                    const std::vector<std::unique_ptr<Recorder>>& recorders, uint64_t end_step);
   void after_step(const Simulation& sim);  // writes when due by steps or wall time
   // Writes now unless the last checkpoint is of this step; returns its path ("" on failure).
   std::string write_now(const Simulation& sim);
@@ -115,6 +118,7 @@ class CheckpointCadence {
   std::string dir_;
   std::shared_ptr<spdlog::logger> log_;
   const std::vector<std::unique_ptr<Recorder>>& recorders_;
+  uint64_t end_step_;
   double last_wall_ = 0;
   uint64_t last_step_ = UINT64_MAX;
   std::string last_path_;

@@ -119,7 +119,7 @@ static std::string write_diagnostic(RunContext& ctx, const Simulation& sim) {
   }
   try {
     const std::string path =
-        write_checkpoint((fs::path(ctx.dir) / "blowup").string(), sim, ctx.rc, ctx.recorders, 1);
+        write_checkpoint((fs::path(ctx.dir) / "blowup").string(), sim, ctx.rc, ctx.recorders, 1, ctx.total);
     ctx.log->error("diagnostic checkpoint of step {} (the last completed step): {}  "
                    "(inspect with `granaria info`; not used by resume)",
                    sim.step(), path);
@@ -194,7 +194,7 @@ RunOutcome drive(RunContext& ctx) {
   // Checkpoints by the config's cadence and at the end; SIGINT/SIGTERM finish the step,
   // checkpoint and exit with kInterrupted (io/checkpoint.hpp).
   StopSignals signals;
-  CheckpointCadence checkpoints(rc, ctx.dir, log, ctx.recorders);
+  CheckpointCadence checkpoints(rc, ctx.dir, log, ctx.recorders, ctx.total);
   bool interrupted = false;
   // Particle-steps actually computed: the count changes when recorders remove particles.
   double particle_steps = 0;

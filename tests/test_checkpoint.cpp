@@ -436,6 +436,25 @@ TEST(Checkpoint, SigtermFinishesTheStepCheckpointsAndExitsInterrupted) {
   EXPECT_EQ(summary_digest(run), want);
 }
 
+// A run started with --steps below run.steps and stopped (here: a crash after step 1,000,
+// its later checkpoints and summary never written) resumes, by default, to the end it was
+// started for -- what `resume with: granaria resume DIR` in its log promises -- not to
+// run.steps; and reaches the same state as the run never stopped.
+TEST(Checkpoint, ResumeEndsWhereTheStoppedRunWasToEnd) {
+  const std::string text = hertz_md(5000, "[checkpoint]\nevery_steps = 500\nkeep = 20\n");
+  const fs::path a = fresh_dir("endstep_straight"), b = fresh_dir("endstep");
+  const auto want = run_inproc(text, a, 3000, 1);
+  run_inproc(text, b, 3000, 1);
+  for (const auto& f : io::list_checkpoints(b.string()))
+    if (io::read_checkpoint(f).step > 1000) fs::remove(f);
+  fs::remove(b / "summary.json");
+  ASSERT_EQ(io::read_checkpoint(io::list_checkpoints(b.string()).at(0)).end_step, 3000u);
+  const auto r = resume_inproc(b, -1, 1);
+  EXPECT_EQ(r.steps, 3000u);
+  EXPECT_EQ(r.exit_reason, "step_limit");
+  EXPECT_EQ(summary_digest(b), want.state_digest);
+}
+
 // ---- cadence, keep, recorders ------------------------------------------------------------------------
 
 TEST(Checkpoint, CadenceKeepsTheNewestK) {
@@ -502,8 +521,9 @@ TEST(Checkpoint, RecorderStateAndEveryParticleArrayRoundTrip) {
   recs.push_back(std::move(r1));
   recs.push_back(std::move(r2));
   const fs::path d = fresh_dir("rec");
-  const std::string path = io::write_checkpoint(d.string(), *sim, rc, recs, 3);
+  const std::string path = io::write_checkpoint(d.string(), *sim, rc, recs, 3, 12345);
   const auto ck = io::read_checkpoint(path);
+  EXPECT_EQ(ck.end_step, 12345u);  // resume's default end
   ASSERT_EQ(ck.recorders.size(), 2u);
   EXPECT_EQ(ck.recorders[0].first, "discharge");
   ASSERT_EQ(ck.recorders[0].second.size(), 3u);
@@ -574,7 +594,7 @@ TEST(Checkpoint, ResumeAfterParticleRemovalAndWallToggleIsBitIdentical) {
   a->run(300, {});
   std::vector<std::unique_ptr<io::Recorder>> none;
   const fs::path d = fresh_dir("removal");
-  const auto ck = io::read_checkpoint(io::write_checkpoint(d.string(), *a, rc, none, 3));
+  const auto ck = io::read_checkpoint(io::write_checkpoint(d.string(), *a, rc, none, 3, rc.steps));
   EXPECT_EQ(ck.particles.size(), a->particles().size());
   auto b = make_simulation(rc.scene);
   io::check_checkpoint_fits(ck, rc, *b);
