@@ -95,8 +95,11 @@ int main(int argc, char** argv) {
   std::vector<std::string> sets;
   run->add_option("config", config, "config file (TOML)")->required();
   run->add_option("--out", opt.out, "output folder (default: run.output_dir = runs/<name>)");
-  run->add_option("--threads", opt.threads, "OpenMP threads (default: run.threads)");
-  run->add_option("--steps", opt.steps, "end the run at this step");
+  // Negative values would read as "not given" (-1): refused by the parser instead (exit 2).
+  const CLI::Validator non_negative(
+      [](std::string& v) { return !v.empty() && v[0] == '-' ? "must be >= 0, not " + v : std::string(); }, ">= 0");
+  run->add_option("--threads", opt.threads, "OpenMP threads (default: run.threads)")->check(non_negative);
+  run->add_option("--steps", opt.steps, "end the run at this step")->check(non_negative);
   run->add_option("--set", sets, "override a config key: KEY=VALUE (repeatable)");
   run->add_flag("--force", opt.force, "write into an existing, non-empty output folder");
 
@@ -104,8 +107,9 @@ int main(int argc, char** argv) {
   std::string resume_dir;
   io::ResumeOptions ropt;
   res->add_option("dir", resume_dir, "run folder (holds config.toml and checkpoints/)")->required();
-  res->add_option("--threads", ropt.threads, "OpenMP threads (default: run.threads)");
-  res->add_option("--steps", ropt.steps, "end the run at this step (default: run.steps)");
+  res->add_option("--threads", ropt.threads, "OpenMP threads (default: run.threads)")->check(non_negative);
+  res->add_option("--steps", ropt.steps, "end the run at this step (default: where the run was to end, docs/cli.md)")
+      ->check(non_negative);
 
   auto* info = app.add_subcommand("info", "describe a checkpoint file and verify its checksums");
   std::string info_file;
@@ -161,7 +165,19 @@ int main(int argc, char** argv) {
       };
       bopt.scenes = split(bscenes);
       bopt.threads.clear();
-      for (const auto& t : split(bthreads)) bopt.threads.push_back(std::stoi(t));
+      for (const auto& t : split(bthreads)) {
+        size_t used = 0;
+        int v = 0;
+        try {
+          v = std::stoi(t, &used);
+        } catch (const std::exception&) {
+          used = 0;
+        }
+        if (used != t.size() || v < 1)
+          throw InputError("bench: --threads takes positive thread counts, comma separated (e.g. 1,2), not '" +
+                           bthreads + "'");
+        bopt.threads.push_back(v);
+      }
       return io::run_bench(bopt);
     }
   } catch (const InputError& e) {

@@ -448,3 +448,17 @@ TEST(Cli, CheckpointsThatCannotBeWrittenLeaveTheRunToEndNormally) {
   EXPECT_TRUE(fs::is_empty(d / "limited" / "checkpoints"));
   fs::remove_all(d);
 }
+
+// A negative --steps or --threads read as "not given" (-1), so a typo started the whole run on
+// the default threads: they are refused with exit 2 before anything is written, as are bench
+// thread counts that are not positive integers.
+TEST(Cli, NegativeStepsOrThreadsAreRefusedBeforeAnythingIsWritten) {
+  const fs::path d = tmpdir("negative");
+  for (const std::string a : {" --steps -3", " --threads -3"}) {
+    EXPECT_EQ(sh(bin + " run " + quick + a + " --out " + d.string()), 2) << a;
+    EXPECT_FALSE(fs::exists(d)) << a;
+    EXPECT_EQ(sh(bin + " resume " + d.string() + a), 2) << a;
+  }
+  for (const std::string t : {"x", "0", "1,-2", "2x"})
+    EXPECT_EQ(sh(bin + " bench --scene quick --steps 10 --repeat 1 --threads " + t), 2) << t;
+}
