@@ -1,7 +1,10 @@
 #include "io/config.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <optional>
 #include <set>
@@ -440,8 +443,10 @@ RunConfig load_table(toml::table& root, const std::string& origin, const std::st
 }  // namespace
 
 RunConfig load_config(const std::filesystem::path& file, const std::vector<std::string>& overrides) {
+  if (std::filesystem::is_directory(file))
+    throw InputError(file.string() + ": is a folder, not a config file (granaria resume takes a run folder)");
   std::ifstream in(file);
-  if (!in) throw InputError(file.string() + ": cannot open config file");
+  if (!in) throw InputError(file.string() + ": cannot open config file: " + std::strerror(errno));
   std::stringstream ss;
   ss << in.rdbuf();
   RunConfig rc = load_config_text(ss.str(), file.string(), overrides);

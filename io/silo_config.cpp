@@ -24,6 +24,7 @@ std::vector<double> nums(Tab& t, const std::string& k, const std::vector<double>
     if (auto d = e.value_exact<double>()) out.push_back(*d);
     else if (auto q = e.value_exact<int64_t>()) out.push_back(double(*q));
     else t.fail(k, "must be an array of numbers");
+    if (!std::isfinite(out.back())) t.fail(k, "must be an array of finite numbers");
   }
   return out;
 }

@@ -2,6 +2,7 @@
 // Reading one TOML table with key tracking: unknown keys are rejected by finish(), defaults are
 // written back so the resolved config shows every value used, and every error names the file
 // and the full key path. Used by io/config.cpp and by the config sections of other modules.
+#include <cmath>
 #include <optional>
 #include <set>
 #include <string>
@@ -37,7 +38,11 @@ class Tab {
       t_.insert_or_assign(k, *def);
       return *def;
     }
-    if (auto v = n->value_exact<double>()) return *v;
+    if (auto v = n->value_exact<double>()) {
+      // TOML's inf and nan: no key takes them (a density of inf passed as a time step of 0).
+      if (!std::isfinite(*v)) fail(k, "must be a finite number, not " + std::string(std::isnan(*v) ? "nan" : "inf"));
+      return *v;
+    }
     if (auto v = n->value_exact<int64_t>()) return static_cast<double>(*v);
     fail(k, "must be a number, not " + type_name(*n));
   }
@@ -91,6 +96,7 @@ class Tab {
       if (auto d = e.value_exact<double>()) v[i] = *d;
       else if (auto q = e.value_exact<int64_t>()) v[i] = static_cast<double>(*q);
       else fail(k, "must be an array of numbers");
+      if (!std::isfinite(v[i])) fail(k, "must be an array of finite numbers, not " + std::string(std::isnan(v[i]) ? "nan" : "inf"));
     }
     return v;
   }

@@ -220,3 +220,25 @@ TEST(Config, EveryResolvedKeyOfTheShippedConfigsIsDocumented) {
   EXPECT_GT(keys, 100u);
   for (const std::string& m : missing) ADD_FAILURE() << "docs/config.md has no row for '" << m << "'";
 }
+
+// TOML's inf and nan are numbers to the parser, and no key takes them: a density of inf had
+// passed validation as "time step must be > 0" (naming no key), a jitter of inf or a gravity of
+// nan as a blow-up at step 0. Each is refused naming its key, in a scalar and in a vector.
+TEST(Config, NonFiniteNumbersAreRejectedNamingTheKey) {
+  expect_rejected({"materials.0.density=inf"}, {"materials[0].density", "finite", "inf"});
+  expect_rejected({"materials.0.youngs_modulus=-inf"}, {"materials[0].youngs_modulus", "finite"});
+  expect_rejected({"time.dt=nan"}, {"time.dt", "finite", "nan"});
+  expect_rejected({"physics.gravity=[0.0, nan, 0.0]"}, {"physics.gravity", "finite", "nan"});
+  expect_rejected({"particles.explicit.0.velocity=[inf, 0.0]"}, {"particles.explicit[0].velocity", "finite"});
+}
+
+// A folder given as the config is named as one (it had read as an empty config: "key
+// 'run.steps' is required").
+TEST(Config, AFolderGivenAsTheConfigIsNamedAsOne) {
+  try {
+    (void)io::load_config(GRANARIA_SOURCE_DIR "/configs", {});
+    FAIL() << "accepted a folder";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("is a folder, not a config file"), std::string::npos) << e.what();
+  }
+}
