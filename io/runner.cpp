@@ -11,6 +11,7 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <stdexcept>
 #include <type_traits>
 
 #include "engine/errors.hpp"
@@ -47,14 +48,14 @@ void write_file_atomic(const std::string& path, const std::string& text) {
   const fs::path tmp = p.string() + ".tmp";
   {
     std::ofstream o(tmp, std::ios::trunc);
-    if (!o) throw InputError("cannot write " + tmp.string() + ": " + std::strerror(errno));
+    if (!o) throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(errno));
     o << text;
     o.close();  // a full disk fails here, when the buffer is written
     if (!o) {
       const std::string why = std::strerror(errno);
       std::error_code ec;
       fs::remove(tmp, ec);
-      throw InputError("cannot write " + tmp.string() + ": " + why);
+      throw std::runtime_error("cannot write " + tmp.string() + ": " + why);  // I/O: exit 1
     }
   }
   fs::rename(tmp, p);
@@ -63,12 +64,17 @@ void write_file_atomic(const std::string& path, const std::string& text) {
 
 RunOutcome run_simulation(const RunConfig& rc, const RunOptions& opt) {
   const fs::path dir = opt.out.empty() ? fs::path(rc.output_dir) : fs::path(opt.out);
-  if (fs::exists(dir) && !fs::is_directory(dir))
-    throw InputError("output folder " + dir.string() + " exists and is not a folder");
-  if (fs::exists(dir) && !fs::is_empty(dir) && !opt.force)
-    throw InputError("output folder " + dir.string() +
-                     " exists and is not empty; choose another with --out or pass --force");
-  fs::create_directories(dir);
+  // A folder that cannot be used is bad input (exit 2), named with the system's reason.
+  try {
+    if (fs::exists(dir) && !fs::is_directory(dir))
+      throw InputError("output folder " + dir.string() + " exists and is not a folder");
+    if (fs::exists(dir) && !fs::is_empty(dir) && !opt.force)
+      throw InputError("output folder " + dir.string() +
+                       " exists and is not empty; choose another with --out or pass --force");
+    fs::create_directories(dir);
+  } catch (const fs::filesystem_error& e) {
+    throw InputError("output folder " + dir.string() + ": cannot create or open it: " + e.code().message());
+  }
   // A fresh run (--force into an old folder) must not mix with an earlier run's checkpoints:
   // resume would pick the old newest one, and pruning would delete the new ones. Kept aside.
   std::string old_ckpt;

@@ -462,3 +462,19 @@ TEST(Cli, NegativeStepsOrThreadsAreRefusedBeforeAnythingIsWritten) {
   for (const std::string t : {"x", "0", "1,-2", "2x"})
     EXPECT_EQ(sh(bin + " bench --scene quick --steps 10 --repeat 1 --threads " + t), 2) << t;
 }
+
+// An output folder that cannot be created (a path through a file, a name over the file
+// system's limit) is bad input, exit 2, with the system's reason -- not a raw filesystem_error
+// with exit 1.
+TEST(Cli, AnOutputFolderThatCannotBeCreatedIsRefusedWithTheReason) {
+  const fs::path d = tmpdir("outdir");
+  fs::create_directories(d);
+  std::ofstream(d / "afile") << "x";
+  const std::string log = (d / "out.txt").string();
+  // sh() sends both streams to /dev/null; the inner shell keeps stderr.
+  EXPECT_EQ(sh("sh -c '" + bin + " run " + quick + " --steps 10 --out " + (d / "afile" / "sub").string() + " 2> " + log + "'"), 2);
+  EXPECT_NE(read(log).find("cannot create or open it: Not a directory"), std::string::npos) << read(log);
+  EXPECT_EQ(sh("sh -c '" + bin + " run " + quick + " --steps 10 --out " + (d / std::string(300, 'x')).string() + " 2> " + log + "'"), 2);
+  EXPECT_NE(read(log).find("File name too long"), std::string::npos) << read(log);
+  fs::remove_all(d);
+}
