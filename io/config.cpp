@@ -38,10 +38,18 @@ void apply_override(toml::table& root, const std::string& spec) {
   std::stringstream ss(path);
   for (std::string p; std::getline(ss, p, '.');) parts.push_back(p);
   toml::node* cur = &root;
+  auto is_index = [](const std::string& q) {
+    return !q.empty() && std::all_of(q.begin(), q.end(), [](char c) { return c >= '0' && c <= '9'; });
+  };
   for (size_t i = 0; i + 1 < parts.size(); ++i) {
     const std::string& p = parts[i];
     if (auto* t = cur->as_table()) {
-      if (!t->contains(p)) t->insert(p, toml::table{});
+      if (!t->contains(p)) {
+        if (is_index(parts[i + 1]))  // would become a table {"0" = ...}, reported as a bad type
+          throw InputError("--set '" + spec + "': the config has no array '" + p + "' to index (no [[" + p +
+                           "]] entries" + (p == "walls" ? "; a [silo]'s walls are set by silo.* keys)" : ")"));
+        t->insert(p, toml::table{});
+      }
       cur = t->get(p);
     } else if (auto* a = cur->as_array()) {
       char* end = nullptr;
@@ -56,6 +64,11 @@ void apply_override(toml::table& root, const std::string& spec) {
   auto* leaf = cur->as_table();
   if (!leaf) throw InputError("--set '" + spec + "': parent is not a table");
   leaf->insert_or_assign(parts.back(), *parsed.get("v"));
+  // [time] takes exactly one of dt and dt_fraction: setting one replaces the config's other.
+  if (parts.size() == 2 && parts[0] == "time") {
+    if (parts[1] == "dt") leaf->erase("dt_fraction");
+    if (parts[1] == "dt_fraction") leaf->erase("dt"), leaf->erase("safety_fraction");
+  }
 }
 
 void check_material(Tab& m, physics::Material& mat) {
@@ -436,7 +449,13 @@ RunConfig build(toml::table& root, const std::string& origin, const std::string&
 
 RunConfig load_table(toml::table& root, const std::string& origin, const std::string& stem,
                      const std::vector<std::string>& overrides) {
-  for (const auto& o : overrides) apply_override(root, o);
+  for (const auto& o : overrides) {
+    try {
+      apply_override(root, o);
+    } catch (const InputError& e) {
+      throw InputError(origin + ": " + e.what());  // the config the override was for
+    }
+  }
   return build(root, origin, stem);
 }
 

@@ -242,3 +242,23 @@ TEST(Config, AFolderGivenAsTheConfigIsNamedAsOne) {
     EXPECT_NE(std::string(e.what()).find("is a folder, not a config file"), std::string::npos) << e.what();
   }
 }
+
+// --set time.dt on a config that gives time.dt_fraction (or the other way round) replaces it:
+// [time] takes exactly one of them, and the documented --set time.dt=... had been refused on
+// every shipped config ("give exactly one of the two").
+TEST(Config, SetOfOneTimeStepKeyReplacesTheOther) {
+  const std::string frac = std::string(kBase).replace(std::string(kBase).find("dt = 1e-8"), 9, "dt_fraction = 0.5");
+  const auto a = io::load_config_text(frac, "test.toml", {"time.dt=1e-9"});
+  EXPECT_EQ(a.scene.dt, 1e-9);
+  EXPECT_EQ(a.resolved_toml.find("dt_fraction"), std::string::npos) << a.resolved_toml;
+  const auto b = io::load_config_text(kBase, "test.toml", {"time.dt_fraction=0.25"});
+  EXPECT_DOUBLE_EQ(b.dt_fraction, 0.25);
+}
+
+// --set into an array the config does not have (walls.0.enabled on a [silo] config, whose
+// walls are not [[walls]]) says so, instead of "'walls' must be an array of tables".
+TEST(Config, SetIntoAMissingArrayNamesIt) {
+  std::string no_walls = kBase;
+  no_walls.erase(no_walls.find("[[walls]]"), no_walls.find("[[particles.explicit]]") - no_walls.find("[[walls]]"));
+  expect_rejected({"walls.0.enabled=false"}, {"walls.0.enabled", "has no array 'walls'", "[silo]"}, no_walls);
+}
