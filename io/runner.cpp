@@ -187,6 +187,9 @@ RunOutcome drive(RunContext& ctx) {
       return out;
     }
   } else {
+    if (ctx.resumed)
+      for (auto& r : ctx.recorders)
+        for (const auto& f : r->on_resume()) log->info("removed {}: not of the resumed run's history", f);
     log->info("running from step {} to step {} ({:.6g} s simulated) into {}", sim.step(), total,
               double(total) * rc.scene.dt, dir.string());
   }

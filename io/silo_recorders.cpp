@@ -9,6 +9,8 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <regex>
+#include <set>
 #include <sstream>
 
 #include "engine/errors.hpp"
@@ -150,18 +152,46 @@ class PackingLoader final : public Recorder {
     pairs_ = p.pairs.a.size(), walls_ = p.walls.a.size();
   }
   void on_finish(Simulation&, JsonObject& j) override {
-    std::string d;
-    for (const auto& s : defaulted_) d += (d.empty() ? "" : ", ") + s;
     j.str("packing_file", path_);
     if (!law_.empty()) {
       j.str("packing_contact_law", law_)
           .integer("packing_pair_contacts", int64_t(pairs_))
           .integer("packing_wall_contacts", int64_t(walls_))
-          .str("packing_columns_defaulted", d);
+          .str("packing_columns_defaulted", defaulted());
+    }
+  }
+  // What the import found, so that a resumed run's summary reports it too (the strings as
+  // their bytes; a checkpoint written before session 31 has none: the keys are then left out).
+  std::vector<NamedArray> state() const override {
+    auto bytes = [](const std::string& t) { return std::vector<double>(t.begin(), t.end()); };
+    return {{"packing.contacts", "pairs,walls", {double(pairs_), double(walls_)}},
+            {"packing.law", "bytes", bytes(law_)},
+            {"packing.columns_defaulted", "bytes", bytes(defaulted())}};
+  }
+  void restore(const std::vector<NamedArray>& arrays) override {
+    auto text = [](const std::vector<double>& v) {
+      std::string t;
+      for (double c : v) t.push_back(char(int(c)));
+      return t;
+    };
+    for (const auto& a : arrays) {
+      if (a.name == "packing.contacts" && a.values.size() == 2) pairs_ = size_t(a.values[0]), walls_ = size_t(a.values[1]);
+      if (a.name == "packing.law") law_ = text(a.values);
+      if (a.name == "packing.columns_defaulted") {
+        defaulted_.clear();
+        std::stringstream ss(text(a.values));
+        for (std::string c; std::getline(ss, c, ',');)
+          if (const size_t at = c.find_first_not_of(' '); at != std::string::npos) defaulted_.push_back(c.substr(at));
+      }
     }
   }
 
  private:
+  std::string defaulted() const {
+    std::string d;
+    for (const auto& c : defaulted_) d += (d.empty() ? "" : ", ") + c;
+    return d;
+  }
   std::string path_, law_;
   std::vector<std::string> defaulted_;
   size_t pairs_ = 0, walls_ = 0;
@@ -742,6 +772,22 @@ class SnapshotRecorder final : public Recorder {
       entries_.push_back({file_of(uint64_t(st[k])), ti[k], size_t(n[k])});
     }
     layer_ = get(s, "snapshots.layer");
+  }
+  // The snapshot a stopped run wrote at its end (and any other not in the restored index).
+  std::vector<std::string> on_resume() override {
+    std::vector<std::string> removed;
+    const fs::path folder = fs::path(dir_) / rc_.silo->snapshots.folder;
+    std::error_code ec;
+    if (!fs::is_directory(folder, ec)) return removed;
+    std::set<std::string> kept;
+    for (const auto& e : entries_) kept.insert(fs::path(e.file).filename().string());
+    const std::regex snap(R"(snap_[0-9]+\.h5)");
+    for (const auto& e : fs::directory_iterator(folder, ec)) {
+      const std::string n = e.path().filename().string();
+      if (e.is_regular_file() && std::regex_match(n, snap) && !kept.count(n) && fs::remove(e.path(), ec))
+        removed.push_back(e.path().string());
+    }
+    return removed;
   }
 
  private:

@@ -308,8 +308,24 @@ TEST(Silo, ResumedDischargeRecordsTheSame) {
   for (const char* f : {"discharge.csv", "removed.csv", "tracked.csv", "free_fall.csv",
                         "profiles_24.csv", "snapshot_50.csv", "snapshots.xdmf"})
     EXPECT_EQ(slurp(base / "straight" / f), slurp(base / "broken" / f)) << f;
-  EXPECT_EQ(json_value(slurp(base / "straight" / "summary.json"), "t_50"),
-            json_value(slurp(base / "broken" / "summary.json"), "t_50"));
+  const std::string a = slurp(base / "straight" / "summary.json"), b = slurp(base / "broken" / "summary.json");
+  // The import's figures too, restored from the checkpoint (session 31: they were left out).
+  for (const char* k : {"t_50", "packing_contact_law", "packing_pair_contacts", "packing_wall_contacts",
+                        "packing_columns_defaulted"}) {
+    EXPECT_NE(b.find("\"" + std::string(k) + "\":"), std::string::npos) << k;  // (the last may be "")
+    EXPECT_EQ(json_value(a, k), json_value(b, k)) << k;
+  }
+  // The same snapshot files: the stopped run's end snapshot (step 30,000) is not the straight
+  // run's, and the resume removed it.
+  auto listing = [](const fs::path& d) {
+    std::set<std::string> names;
+    for (const auto& e : fs::directory_iterator(d)) names.insert(e.path().filename().string());
+    return names;
+  };
+  EXPECT_EQ(listing(base / "straight" / "snapshots"), listing(base / "broken" / "snapshots"));
+  EXPECT_GE(listing(base / "straight" / "snapshots").size(), 3u);
+  EXPECT_NE(slurp(base / "broken" / "run.log").find("snap_000030000.h5: not of the resumed run's history"),
+            std::string::npos);
 }
 
 // The ended run in out, resumed after its summary.json was lost (a crash between the last
