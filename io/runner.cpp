@@ -294,6 +294,7 @@ RunOutcome drive(RunContext& ctx) {
   log->info("done: {} steps in {:.3f} s, {:.4g} particle-steps/s, exit_reason {}", out.steps,
             out.wall_s, out.particle_steps_per_s, out.exit_reason);
   log->info("state_digest {}", out.state_digest);
+  log->info("figures in {} (keys: docs/cli.md)", (dir / "summary.json").string());
   log->flush();
   return out;
 }
