@@ -66,7 +66,10 @@ void apply_override(toml::table& root, const std::string& spec) {
   leaf->insert_or_assign(parts.back(), *parsed.get("v"));
   // [time] takes exactly one of dt and dt_fraction: setting one replaces the config's other.
   if (parts.size() == 2 && parts[0] == "time") {
-    if (parts[1] == "dt") leaf->erase("dt_fraction");
+    if (parts[1] == "dt") {
+      leaf->erase("dt_fraction");
+      if (!leaf->get("dt")->is_string()) leaf->erase("safety_fraction");  // only with dt = "auto"
+    }
     if (parts[1] == "dt_fraction") leaf->erase("dt"), leaf->erase("safety_fraction");
   }
 }

@@ -97,7 +97,14 @@ int main(int argc, char** argv) {
   run->add_option("--out", opt.out, "output folder (default: run.output_dir = runs/<name>)");
   // Negative values would read as "not given" (-1): refused by the parser instead (exit 2).
   const CLI::Validator non_negative(
-      [](std::string& v) { return !v.empty() && v[0] == '-' ? "must be >= 0, not " + v : std::string(); }, ">= 0");
+      [](std::string& v) {
+        try {
+          return std::stod(v) < 0 ? "must be >= 0, not " + v : std::string();  // " -3" too
+        } catch (const std::exception&) {
+          return std::string();  // not a number: the conversion reports it
+        }
+      },
+      ">= 0");
   run->add_option("--threads", opt.threads, "OpenMP threads (default: run.threads)")->check(non_negative);
   run->add_option("--steps", opt.steps, "end the run at this step")->check(non_negative);
   run->add_option("--set", sets, "override a config key: KEY=VALUE (repeatable)");

@@ -27,10 +27,9 @@ class Recorder {
   // The run already ended by this recorder's stop condition (its state, restored from the
   // run's final checkpoint, says so): a resume has no step left to run.
   virtual bool ended() const { return false; }
-  // A resumed run about to step on from its checkpoint: files of steps its restored state does
-  // not hold (written after the checkpoint by the run that stopped) are removed, so that the
-  // folder ends as a run never stopped leaves it. Returns the files removed (for the log).
-  virtual std::vector<std::string> on_resume() { return {}; }
+  // The run was stopped by a signal, before its end: called before on_finish, which then
+  // writes no output of an end the run did not reach (a resume goes on from the checkpoint).
+  virtual void on_interrupted() {}
   // At the end of the run (also after a resume): write output files, add summary keys.
   virtual void on_finish(Simulation&, JsonObject&) {}
   // Complete state for a bit-exact continuation, and its restoration on resume.

@@ -4,6 +4,7 @@
 #include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
 #include <cerrno>
 #include <chrono>
@@ -41,6 +42,10 @@ std::string hms(double s) {
   return fmt::format("{}:{:02d}:{:02d}", t / 3600, int(t / 60 % 60), int(t % 60));
 }
 
+// The end a checkpoint records for resume (its end_step): the run's end when --steps set it
+// apart from run.steps, else 0 (resume then ends at run.steps, which may be edited).
+uint64_t end_step(const RunContext& ctx) { return ctx.total != ctx.rc.steps ? ctx.total : 0; }
+
 }  // namespace
 
 void write_file_atomic(const std::string& path, const std::string& text) {
@@ -72,6 +77,8 @@ RunOutcome run_simulation(const RunConfig& rc, const RunOptions& opt) {
       throw InputError("output folder " + dir.string() +
                        " exists and is not empty; choose another with --out or pass --force");
     fs::create_directories(dir);
+    if (::access(dir.c_str(), W_OK | X_OK) != 0)
+      throw InputError("output folder " + dir.string() + ": cannot write into it: " + std::strerror(errno));
   } catch (const fs::filesystem_error& e) {
     throw InputError("output folder " + dir.string() + ": cannot create or open it: " + e.code().message());
   }
@@ -125,7 +132,7 @@ static std::string write_diagnostic(RunContext& ctx, const Simulation& sim) {
   }
   try {
     const std::string path =
-        write_checkpoint((fs::path(ctx.dir) / "blowup").string(), sim, ctx.rc, ctx.recorders, 1, ctx.total);
+        write_checkpoint((fs::path(ctx.dir) / "blowup").string(), sim, ctx.rc, ctx.recorders, 1, end_step(ctx));
     ctx.log->error("diagnostic checkpoint of step {} (the last completed step): {}  "
                    "(inspect with `granaria info`; not used by resume)",
                    sim.step(), path);
@@ -187,9 +194,6 @@ RunOutcome drive(RunContext& ctx) {
       return out;
     }
   } else {
-    if (ctx.resumed)
-      for (auto& r : ctx.recorders)
-        for (const auto& f : r->on_resume()) log->info("removed {}: not of the resumed run's history", f);
     log->info("running from step {} to step {} ({:.6g} s simulated) into {}", sim.step(), total,
               double(total) * rc.scene.dt, dir.string());
   }
@@ -203,7 +207,7 @@ RunOutcome drive(RunContext& ctx) {
   // Checkpoints by the config's cadence and at the end; SIGINT/SIGTERM finish the step,
   // checkpoint and exit with kInterrupted (io/checkpoint.hpp).
   StopSignals signals;
-  CheckpointCadence checkpoints(rc, ctx.dir, log, ctx.recorders, ctx.total);
+  CheckpointCadence checkpoints(rc, ctx.dir, log, ctx.recorders, end_step(ctx));
   bool interrupted = false;
   // Particle-steps actually computed: the count changes when recorders remove particles.
   double particle_steps = 0;
@@ -286,7 +290,10 @@ RunOutcome drive(RunContext& ctx) {
   j.raw("phases", phase_times_json(sim.phase_times(), 4)).integer("integration_lanes", integration_lanes());
   j.integer("checkpoints_written", checkpoints.writes())
       .num("checkpoint_write_s", checkpoints.write_seconds());
-  for (auto& r : ctx.recorders) r->on_finish(sim, j);
+  for (auto& r : ctx.recorders) {
+    if (interrupted) r->on_interrupted();
+    r->on_finish(sim, j);
+  }
   j.str("state_digest", out.state_digest).str("exit_reason", out.exit_reason);
   if (!error.empty()) j.str("error", error);
   if (!out.diagnostic_checkpoint.empty()) j.str("diagnostic_checkpoint", out.diagnostic_checkpoint);

@@ -45,7 +45,7 @@ hid_t create_memory_file(hid_t fcpl) {
   const std::string name = "granaria-memory-" + std::to_string(serial++);
   const hid_t f = H5Fcreate(name.c_str(), H5F_ACC_TRUNC, fcpl, fapl);
   H5Pclose(fapl);
-  if (f < 0) throw InputError("HDF5: cannot create a file in memory");
+  if (f < 0) throw std::runtime_error("HDF5: cannot create a file in memory");
   return f;
 }
 hid_t create_file() {
@@ -60,7 +60,10 @@ std::vector<unsigned char> take_image(hid_t file) {
   if (n >= 0) img.resize(size_t(n));
   const bool ok = n >= 0 && H5Fget_file_image(file, img.data(), img.size()) == n;
   const bool closed = H5Fclose(file) >= 0;  // in memory: no I/O to fail
-  if (!ok || !closed) throw InputError("HDF5: cannot take the image of a file built in memory");
+  // The image starts with the superblock's signature (the user block is not in it).
+  static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
+  const bool signed_ok = img.size() >= 8 && std::equal(sig, sig + 8, img.begin());
+  if (!ok || !closed || !signed_ok) throw std::runtime_error("HDF5: cannot take the image of a file built in memory");
   return img;
 }
 void write_image(const std::string& path, const std::string& prefix, const std::vector<unsigned char>& image) {
@@ -257,7 +260,7 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
   try {
     h5::write_image(tmp, "", img);
   } catch (const std::runtime_error& e) {
-    throw InputError(std::string("packing file: ") + e.what());
+    throw std::runtime_error(std::string("packing file: ") + e.what());  // I/O: exit 1
   }
   if (std::rename(tmp.c_str(), path.c_str()) != 0)
     throw InputError("cannot rename " + tmp + ": " + std::strerror(errno));

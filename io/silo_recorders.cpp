@@ -9,8 +9,6 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <regex>
-#include <set>
 #include <sstream>
 
 #include "engine/errors.hpp"
@@ -92,7 +90,7 @@ void write_snapshot_h5(const std::string& path, const Simulation& sim,
   try {
     h5::write_image(tmp, "", img);
   } catch (const std::runtime_error& e) {
-    throw InputError(std::string("snapshot: ") + e.what());
+    throw std::runtime_error(std::string("snapshot: ") + e.what());  // I/O: exit 1
   }
   fs::rename(tmp, path);
 }
@@ -752,7 +750,9 @@ class SnapshotRecorder final : public Recorder {
     return true;
   }
   void on_finish(Simulation& sim, JsonObject& j) override {
-    if (entries_.empty() || entries_.back().time != sim.time()) write(sim);
+    // The end's snapshot, unless a signal stopped the run: its resume goes on from this step,
+    // and a snapshot here would be one a run never stopped does not write.
+    if (!interrupted_ && (entries_.empty() || entries_.back().time != sim.time())) write(sim);
     j.integer("snapshots", int64_t(entries_.size()))
         .str("snapshot_index", (fs::path(dir_) / "snapshots.xdmf").string());
   }
@@ -773,22 +773,7 @@ class SnapshotRecorder final : public Recorder {
     }
     layer_ = get(s, "snapshots.layer");
   }
-  // The snapshot a stopped run wrote at its end (and any other not in the restored index).
-  std::vector<std::string> on_resume() override {
-    std::vector<std::string> removed;
-    const fs::path folder = fs::path(dir_) / rc_.silo->snapshots.folder;
-    std::error_code ec;
-    if (!fs::is_directory(folder, ec)) return removed;
-    std::set<std::string> kept;
-    for (const auto& e : entries_) kept.insert(fs::path(e.file).filename().string());
-    const std::regex snap(R"(snap_[0-9]+\.h5)");
-    for (const auto& e : fs::directory_iterator(folder, ec)) {
-      const std::string n = e.path().filename().string();
-      if (e.is_regular_file() && std::regex_match(n, snap) && !kept.count(n) && fs::remove(e.path(), ec))
-        removed.push_back(e.path().string());
-    }
-    return removed;
-  }
+  void on_interrupted() override { interrupted_ = true; }
 
  private:
   std::string file_of(uint64_t step) const {
@@ -811,6 +796,7 @@ class SnapshotRecorder final : public Recorder {
   std::vector<double> layer_;
   std::vector<SnapEntry> entries_;
   std::vector<uint64_t> steps_;
+  bool interrupted_ = false;
 };
 
 }  // namespace

@@ -17,6 +17,7 @@
 #include <fstream>
 #include <functional>
 #include <map>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -293,11 +294,9 @@ TEST(Checkpoint, CliRunThenResumeMatchesStraightRun) {
   EXPECT_HAS(read_text(b / "run.log"), "non-physics keys only: run.steps");
 }
 
-// A small adhesive (JKR + Thornton) silo discharging under 100 g: the checkpoint falls in the
-// middle of the discharge (shutter open, particles removed, recorders mid-record). The resumed
-// run ends with the same digest and byte-identical discharge records (every CSV file).
-TEST(Checkpoint, AdhesiveSiloDischargeResumeGivesIdenticalRecords) {
-  const std::string text = R"(
+// A small adhesive (JKR + Thornton) silo of 200 spheres discharging under 100 g (4,000 steps).
+static std::string adhesive_silo() {
+  return R"(
 [run]
 dimension = 2
 steps = 4000
@@ -345,6 +344,13 @@ tracked_interval_steps = 50
 profile_heights_m = [0.001, 0.003]
 snapshot_fractions = [0.2]
 )";
+}
+
+// A small adhesive (JKR + Thornton) silo discharging under 100 g: the checkpoint falls in the
+// middle of the discharge (shutter open, particles removed, recorders mid-record). The resumed
+// run ends with the same digest and byte-identical discharge records (every CSV file).
+TEST(Checkpoint, AdhesiveSiloDischargeResumeGivesIdenticalRecords) {
+  const std::string text = adhesive_silo();
   const fs::path root = fresh_dir("silo");
   fs::create_directories(root);
   const fs::path cfg = root / "silo.toml";
@@ -368,6 +374,37 @@ snapshot_fractions = [0.2]
 }
 
 // ---- kill -9 and signals -----------------------------------------------------------------------------
+
+// A silo run stopped by SIGTERM writes no end snapshot (its resume goes on from that step: a
+// run never stopped has no snapshot there, and the index would not list it), and its resume
+// ends with the straight run's snapshot files and index.
+TEST(Checkpoint, SigtermedSiloRunLeavesNoSnapshotTheStraightRunLacks) {
+  const std::string text = adhesive_silo() + "[snapshots]\ninterval_steps = 1000\n[checkpoint]\nevery_steps = 1500\n";
+  const fs::path root = fresh_dir("silo_sigterm");
+  fs::create_directories(root);
+  const fs::path cfg = root / "silo.toml";
+  std::ofstream(cfg) << text;
+  const fs::path a = root / "straight", b = root / "stopped";
+  ASSERT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --out " + sh_quote(a)), 0);
+  // Signalled while its first checkpoint (step 1,500) is held open: it stops at that step.
+  const pid_t pid = spawn({"run", cfg.string(), "--out", b.string(), "--threads", "1"},
+                          {"GRANARIA_TEST_PAUSE_IN_CHECKPOINT_WRITE=0.5"});
+  ASSERT_TRUE(wait_for([&] { return has_tmp(b); }, 30));
+  ::kill(pid, SIGTERM);
+  ASSERT_EQ(wait_exit(pid), io::kInterrupted);
+  auto listing = [](const fs::path& d) {
+    std::set<std::string> names;
+    for (const auto& e : fs::directory_iterator(d / "snapshots")) names.insert(e.path().filename().string());
+    return names;
+  };
+  const std::string index = read_text(b / "snapshots.xdmf");
+  for (const std::string& f : listing(b)) EXPECT_HAS(index, f);  // every file written is indexed
+  EXPECT_EQ(listing(b), (std::set<std::string>{"snap_000000000.h5", "snap_000001000.h5"}));
+  ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
+  EXPECT_EQ(summary_digest(b), summary_digest(a));
+  EXPECT_EQ(listing(b), listing(a));
+  EXPECT_EQ(read_text(b / "snapshots.xdmf"), read_text(a / "snapshots.xdmf"));
+}
 
 TEST(Checkpoint, KillNineAtSeveralMomentsThenResumeReachesTheSameDigest) {
   const uint64_t total = 3000;
@@ -453,6 +490,16 @@ TEST(Checkpoint, ResumeEndsWhereTheStoppedRunWasToEnd) {
   EXPECT_EQ(r.steps, 3000u);
   EXPECT_EQ(r.exit_reason, "step_limit");
   EXPECT_EQ(summary_digest(b), want.state_digest);
+  // Without --steps the end is run.steps, as config.toml has it when resumed (it may be edited).
+  const fs::path c = fresh_dir("endstep_edited");
+  run_inproc(text, c, 5000, 1);
+  for (const auto& f : io::list_checkpoints(c.string()))
+    if (io::read_checkpoint(f).step > 1000) fs::remove(f);
+  ASSERT_EQ(io::read_checkpoint(io::list_checkpoints(c.string()).at(0)).end_step, 0u);
+  std::string conf = read_text(c / "config.toml");
+  conf.replace(conf.find("steps = 5000"), 12, "steps = 1500");
+  std::ofstream(c / "config.toml") << conf;
+  EXPECT_EQ(resume_inproc(c, -1, 1).steps, 1500u);
 }
 
 // ---- cadence, keep, recorders ------------------------------------------------------------------------

@@ -435,8 +435,9 @@ TEST(Cli, CheckpointsThatCannotBeWrittenLeaveTheRunToEndNormally) {
   const fs::path d = tmpdir("fsize");
   const std::string args = " run " + quick + " --threads 1 --set run.steps=20000 --set checkpoint.every_steps=10000 --out ";
   ASSERT_EQ(sh(bin + args + (d / "free").string()), 0);
-  // 60 KiB: config, log and summary fit, a 90 KB checkpoint does not; SIGXFSZ ignored, so the
-  // write fails with EFBIG instead of killing the process.
+  // 60 blocks (30 KiB in dash's 512-byte blocks, 60 in bash's 1 KiB): config, log and summary
+  // fit, a 90 KB checkpoint does not; SIGXFSZ ignored, so the write fails with EFBIG instead of
+  // killing the process.
   EXPECT_EQ(sh("sh -c \"trap '' XFSZ; ulimit -f 60; exec " + bin + args + (d / "limited").string() + "\""), 0);
   const std::string s = read(d / "limited" / "summary.json");
   EXPECT_EQ(json_string(s, "exit_reason"), "completed") << s;
@@ -453,12 +454,19 @@ TEST(Cli, CheckpointsThatCannotBeWrittenLeaveTheRunToEndNormally) {
 // the default threads: they are refused with exit 2 before anything is written, as are bench
 // thread counts that are not positive integers.
 TEST(Cli, NegativeStepsOrThreadsAreRefusedBeforeAnythingIsWritten) {
-  const fs::path d = tmpdir("negative");
-  for (const std::string a : {" --steps -3", " --threads -3"}) {
+  const fs::path d = tmpdir("negative"), r = tmpdir("negative_run");
+  ASSERT_EQ(sh(bin + " run " + quick + " --steps 20 --out " + r.string()), 0);
+  const std::string log = read(r / "run.log"), err = (fs::temp_directory_path() / ("granaria_cli_neg_" + std::to_string(::getpid()))).string();
+  for (const std::string a : {" --steps -3", " --threads -3", " --steps ' -3'"}) {
     EXPECT_EQ(sh(bin + " run " + quick + a + " --out " + d.string()), 2) << a;
     EXPECT_FALSE(fs::exists(d)) << a;
-    EXPECT_EQ(sh(bin + " resume " + d.string() + a), 2) << a;
+    // sh() sends both streams to /dev/null; the inner shell keeps stderr.
+    EXPECT_EQ(sh("sh -c \"" + bin + " resume " + r.string() + a + " 2> " + err + "\""), 2) << a;
+    EXPECT_NE(read(err).find("must be >= 0"), std::string::npos) << a << ": " << read(err);
+    EXPECT_EQ(read(r / "run.log"), log) << a;  // the run folder untouched
   }
+  fs::remove(err);
+  fs::remove_all(r);
   for (const std::string t : {"x", "0", "1,-2", "2x"})
     EXPECT_EQ(sh(bin + " bench --scene quick --steps 10 --repeat 1 --threads " + t), 2) << t;
 }

@@ -253,6 +253,10 @@ TEST(Config, SetOfOneTimeStepKeyReplacesTheOther) {
   EXPECT_EQ(a.resolved_toml.find("dt_fraction"), std::string::npos) << a.resolved_toml;
   const auto b = io::load_config_text(kBase, "test.toml", {"time.dt_fraction=0.25"});
   EXPECT_DOUBLE_EQ(b.dt_fraction, 0.25);
+  // A number for dt also drops safety_fraction, which goes only with dt = "auto".
+  const std::string automatic =
+      std::string(kBase).replace(std::string(kBase).find("dt = 1e-8"), 9, "dt = \"auto\"\nsafety_fraction = 0.1");
+  EXPECT_EQ(io::load_config_text(automatic, "test.toml", {"time.dt=1e-9"}).scene.dt, 1e-9);
 }
 
 // --set into an array the config does not have (walls.0.enabled on a [silo] config, whose

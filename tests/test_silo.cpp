@@ -315,17 +315,17 @@ TEST(Silo, ResumedDischargeRecordsTheSame) {
     EXPECT_NE(b.find("\"" + std::string(k) + "\":"), std::string::npos) << k;  // (the last may be "")
     EXPECT_EQ(json_value(a, k), json_value(b, k)) << k;
   }
-  // The same snapshot files: the stopped run's end snapshot (step 30,000) is not the straight
-  // run's, and the resume removed it.
+  // The same snapshot files, and the first segment's end snapshot (step 30,000: that run reached
+  // its --steps end), which an extension keeps.
   auto listing = [](const fs::path& d) {
     std::set<std::string> names;
     for (const auto& e : fs::directory_iterator(d)) names.insert(e.path().filename().string());
     return names;
   };
-  EXPECT_EQ(listing(base / "straight" / "snapshots"), listing(base / "broken" / "snapshots"));
-  EXPECT_GE(listing(base / "straight" / "snapshots").size(), 3u);
-  EXPECT_NE(slurp(base / "broken" / "run.log").find("snap_000030000.h5: not of the resumed run's history"),
-            std::string::npos);
+  std::set<std::string> want = listing(base / "straight" / "snapshots");
+  EXPECT_GE(want.size(), 3u);
+  want.insert("snap_000030000.h5");
+  EXPECT_EQ(listing(base / "broken" / "snapshots"), want);
 }
 
 // The ended run in out, resumed after its summary.json was lost (a crash between the last
