@@ -294,6 +294,13 @@ TEST(Checkpoint, CliRunThenResumeMatchesStraightRun) {
   EXPECT_HAS(read_text(b / "run.log"), "non-physics keys only: run.steps");
 }
 
+// DIR (created) holding TEXT as DIR/silo.toml; returns that file.
+static fs::path config_in(const fs::path& dir, const std::string& text) {
+  fs::create_directories(dir);
+  std::ofstream(dir / "silo.toml") << text;
+  return dir / "silo.toml";
+}
+
 // A small adhesive (JKR + Thornton) silo of 200 spheres discharging under 100 g (4,000 steps).
 static std::string adhesive_silo() {
   return R"(
@@ -350,12 +357,8 @@ snapshot_fractions = [0.2]
 // middle of the discharge (shutter open, particles removed, recorders mid-record). The resumed
 // run ends with the same digest and byte-identical discharge records (every CSV file).
 TEST(Checkpoint, AdhesiveSiloDischargeResumeGivesIdenticalRecords) {
-  const std::string text = adhesive_silo();
-  const fs::path root = fresh_dir("silo");
-  fs::create_directories(root);
-  const fs::path cfg = root / "silo.toml";
-  std::ofstream(cfg) << text;
-  const fs::path a = root / "straight", b = root / "split";
+  const fs::path cfg = config_in(fresh_dir("silo"), adhesive_silo());
+  const fs::path a = cfg.parent_path() / "straight", b = cfg.parent_path() / "split";
   ASSERT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --out " + sh_quote(a)), 0);
   ASSERT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --steps 2000 --out " + sh_quote(b)), 0);
   const auto ck = io::read_checkpoint(io::list_checkpoints(b.string()).at(0));
@@ -379,12 +382,9 @@ TEST(Checkpoint, AdhesiveSiloDischargeResumeGivesIdenticalRecords) {
 // run never stopped has no snapshot there, and the index would not list it), and its resume
 // ends with the straight run's snapshot files and index.
 TEST(Checkpoint, SigtermedSiloRunLeavesNoSnapshotTheStraightRunLacks) {
-  const std::string text = adhesive_silo() + "[snapshots]\ninterval_steps = 1000\n[checkpoint]\nevery_steps = 1500\n";
-  const fs::path root = fresh_dir("silo_sigterm");
-  fs::create_directories(root);
-  const fs::path cfg = root / "silo.toml";
-  std::ofstream(cfg) << text;
-  const fs::path a = root / "straight", b = root / "stopped";
+  const fs::path cfg = config_in(fresh_dir("silo_sigterm"),
+                                 adhesive_silo() + "[snapshots]\ninterval_steps = 1000\n[checkpoint]\nevery_steps = 1500\n");
+  const fs::path a = cfg.parent_path() / "straight", b = cfg.parent_path() / "stopped";
   ASSERT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --out " + sh_quote(a)), 0);
   // Signalled while its first checkpoint (step 1,500) is held open: it stops at that step.
   const pid_t pid = spawn({"run", cfg.string(), "--out", b.string(), "--threads", "1"},
