@@ -263,7 +263,7 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
     throw std::runtime_error(std::string("packing file: ") + e.what());  // I/O: exit 1
   }
   if (std::rename(tmp.c_str(), path.c_str()) != 0)
-    throw InputError("cannot rename " + tmp + ": " + std::strerror(errno));
+    throw std::runtime_error("cannot rename " + tmp + ": " + std::strerror(errno));
 }
 
 Packing load_packing(const std::string& path) {
