@@ -1100,7 +1100,9 @@ std::string CheckpointCadence::write_now(const Simulation& sim) {
   try {
     last_path_ = write_checkpoint(dir_, sim, rc_, recorders_, rc_.checkpoint.keep, end_step_);
   } catch (const std::exception& e) {
-    log_->error("checkpoint at step {} failed: {}", sim.step(), e.what());
+    // The end's checkpoint retries a failed periodic one of the same step (space may be free).
+    log_->error("checkpoint at step {} failed{}: {}", sim.step(), sim.step() == failed_step_ ? " again" : "", e.what());
+    failed_step_ = sim.step();
     last_wall_ = now_s();
     return "";
   }

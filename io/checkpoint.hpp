@@ -121,6 +121,7 @@ class CheckpointCadence {
   uint64_t end_step_;
   double last_wall_ = 0;
   uint64_t last_step_ = UINT64_MAX;
+  uint64_t failed_step_ = UINT64_MAX;  // the step of the last failed write
   std::string last_path_;
   double write_s_ = 0;
   int writes_ = 0;

@@ -446,6 +446,8 @@ TEST(Cli, CheckpointsThatCannotBeWrittenLeaveTheRunToEndNormally) {
   EXPECT_NE(read(d / "limited" / "run.log").find("checkpoint at step 10000 failed: cannot write checkpoint: cannot write "),
             std::string::npos) << read(d / "limited" / "run.log");
   EXPECT_NE(read(d / "limited" / "run.log").find("File too large"), std::string::npos);
+  // The end's retry of the step-20,000 checkpoint says it is one.
+  EXPECT_NE(read(d / "limited" / "run.log").find("checkpoint at step 20000 failed again: "), std::string::npos);
   EXPECT_TRUE(fs::is_empty(d / "limited" / "checkpoints"));
   fs::remove_all(d);
 }
