@@ -185,7 +185,9 @@ RunOutcome drive(RunContext& ctx) {
     std::ifstream in(dir / "summary.json");
     const std::string summary((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     log->info("the run ended at step {} (exit_reason {}): no step left to run", sim.step(), ended_by);
-    if (summary.find("\"state_digest\": \"" + digest + "\"") != std::string::npos) {
+    // (A summary that names outputs not written is not: this resume writes them again.)
+    if (summary.find("\"state_digest\": \"" + digest + "\"") != std::string::npos &&
+        summary.find("\"output_errors\"") == std::string::npos) {
       log->info("summary.json is this state's: nothing written");
       log->info("state_digest {}", digest);
       log->flush();
@@ -237,6 +239,7 @@ RunOutcome drive(RunContext& ctx) {
     return true;
   };
   std::string error;
+  bool stopped_by_output = false;
   out.exit_reason = total != rc.steps ? "step_limit" : "completed";
   try {
     if (!ended_by.empty())
@@ -254,10 +257,24 @@ RunOutcome drive(RunContext& ctx) {
       log->error("suggested dt: at most {:.3g} x the Rayleigh step (now {:.3g})",
                  std::min(0.5, 0.5 * rc.dt_fraction), rc.dt_fraction);
     out.diagnostic_checkpoint = write_diagnostic(ctx, sim);
+  } catch (const std::exception& e) {
+    // A recorder's output failed after a completed step (a full disk, a folder gone). Its
+    // state may hold half of the step's record, so no checkpoint now: resume goes on from the
+    // newest one, and writes again what this run wrote after it.
+    error = fmt::format("after step {}: {}", sim.step(), e.what());
+    out.exit_reason = "output_error";
+    out.exit_code = dynamic_cast<const InputError*>(&e) ? kInputError : kError;
+    stopped_by_output = true;
+    const auto ck = list_checkpoints(ctx.dir);
+    log->error("{}", error);
+    log->error("the run stops here; {}", ck.empty()
+        ? std::string("no checkpoint to resume from: once the cause is fixed, run it again")
+        : fmt::format("once the cause is fixed, resume from {} with: granaria resume {}", ck.front(), dir.string()));
   }
-  // Always at the end of a run, unless it blew up (a non-physical state is no restart point).
-  // (An ended run resumed: the checkpoint it resumed from is this state's.)
-  const std::string last_ckpt = out.exit_code != kBlowUp && ended_by.empty() ? checkpoints.write_now(sim) : "";
+  // Always at the end of a run, unless it blew up (a non-physical state is no restart point) or
+  // an output failed mid-step. (An ended run resumed: the checkpoint it resumed from is this state's.)
+  const std::string last_ckpt =
+      out.exit_code != kBlowUp && !stopped_by_output && ended_by.empty() ? checkpoints.write_now(sim) : "";
   if (interrupted) {
     out.exit_reason = "interrupted";
     out.exit_code = kInterrupted;
@@ -290,14 +307,45 @@ RunOutcome drive(RunContext& ctx) {
   j.raw("phases", phase_times_json(sim.phase_times(), 4)).integer("integration_lanes", integration_lanes());
   j.integer("checkpoints_written", checkpoints.writes())
       .num("checkpoint_write_s", checkpoints.write_seconds());
+  // Every recorder writes its files even when one before it fails; each failure is named, and
+  // the run exits 1. (After a failure mid-run the recorders write nothing: their resume does.)
+  std::vector<std::string> output_errors;
   for (auto& r : ctx.recorders) {
+    if (stopped_by_output) break;
     if (interrupted) r->on_interrupted();
-    r->on_finish(sim, j);
+    try {
+      r->on_finish(sim, j);
+    } catch (const std::exception& e) {
+      output_errors.push_back(r->name() + ": " + e.what());
+      log->error("output of {} not written: {}", r->name(), e.what());
+    }
   }
   j.str("state_digest", out.state_digest).str("exit_reason", out.exit_reason);
+  std::string not_written;
+  for (const auto& e : output_errors) not_written += (not_written.empty() ? "" : "; ") + e;
+  if (!not_written.empty()) j.str("output_errors", not_written);
   if (!error.empty()) j.str("error", error);
   if (!out.diagnostic_checkpoint.empty()) j.str("diagnostic_checkpoint", out.diagnostic_checkpoint);
-  write_file_atomic((dir / "summary.json").string(), j.dump() + "\n");
+  try {
+    write_file_atomic((dir / "summary.json").string(), j.dump() + "\n");
+  } catch (const std::exception& e) {
+    output_errors.push_back(e.what());
+    log->error("summary not written: {}", e.what());
+  }
+  if (!output_errors.empty()) {
+    if (out.exit_code == kOk) out.exit_code = kError;
+    // resume of an ended run whose summary is not its state's writes the outputs again
+    // (--steps: to that end, not on to run.steps).
+    const std::string steps = total != rc.steps ? fmt::format(" --steps {}", total) : "";
+    const auto ck = list_checkpoints(ctx.dir);
+    if (ck.empty())
+      log->error("{} output(s) not written, and no checkpoint to write them from: once the cause is "
+                 "fixed, run again", output_errors.size());
+    else
+      log->error("{} output(s) not written; once the cause is fixed, `granaria resume {}{}` writes "
+                 "them again from {}{}", output_errors.size(), dir.string(), steps, ck.front(),
+                 last_ckpt.empty() ? " (the end's checkpoint was not written: it runs on from there)" : "");
+  }
   log->info("done: {} steps in {:.3f} s, {:.4g} particle-steps/s, exit_reason {}", out.steps,
             out.wall_s, out.particle_steps_per_s, out.exit_reason);
   log->info("state_digest {}", out.state_digest);

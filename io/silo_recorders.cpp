@@ -331,7 +331,7 @@ class DischargeRecorder final : public Recorder {
       return;
     }
     close_free_fall_runs();
-    write_outputs();
+    const std::string failed = write_outputs();  // every file tried; thrown after the keys
     // discharge curve in mass
     const size_t nc = cls_mass_.size();
     std::vector<int64_t> cnt(nc, 0);
@@ -400,6 +400,7 @@ class DischargeRecorder final : public Recorder {
         .integer("free_fall_events_below_floor", int64_t(ff_below_))
         .str("tracked_ids", std::to_string(tracked_[0]) + " " + std::to_string(tracked_[1]) +
                                 " " + std::to_string(tracked_[2]));
+    if (!failed.empty()) throw std::runtime_error(failed);
   }
 
   std::vector<NamedArray> state() const override {
@@ -637,8 +638,17 @@ class DischargeRecorder final : public Recorder {
     write_file_atomic((fs::path(dir_) / ("profiles_" + tag + ".csv")).string(), p.str());
   }
 
-  void write_outputs() {
+  // Writes every file, even after one fails; returns the failures' messages ("" if none).
+  std::string write_outputs() {
     const fs::path dir(dir_);
+    std::string failed;
+    auto put = [&failed](const std::string& path, const std::string& text) {
+      try {
+        write_file_atomic(path, text);
+      } catch (const std::exception& e) {
+        failed += (failed.empty() ? "" : "; ") + std::string(e.what());
+      }
+    };
     {  // removed particles
       std::ostringstream o;
       o.precision(17);
@@ -648,7 +658,7 @@ class DischargeRecorder final : public Recorder {
         o << rem_id_[k] << ',' << rem_t_[k] << ',' << cls_group_[c] + 1 << ',' << cls_mass_[c]
           << ',' << cls_vol_[c] << '\n';
       }
-      write_file_atomic((dir / "removed.csv").string(), o.str());
+      put((dir / "removed.csv").string(), o.str());
     }
     // discharge curve: one row per step with a removal, cumulative
     std::vector<double> T{0}, M{0}, V{0}, N{0};
@@ -665,7 +675,7 @@ class DischargeRecorder final : public Recorder {
       o << "time_s,count,mass_kg,volume_m3\n";
       for (size_t k = 0; k < T.size(); ++k)
         o << T[k] << ',' << int64_t(N[k]) << ',' << M[k] << ',' << V[k] << '\n';
-      write_file_atomic((dir / "discharge.csv").string(), o.str());
+      put((dir / "discharge.csv").string(), o.str());
     }
     {  // volumetric flow rate, centred moving window (Fig. 4b)
       const double w = D_.flow_rate_window_s, tend = T.back();
@@ -684,7 +694,7 @@ class DischargeRecorder final : public Recorder {
         const double q = (vol_at(tc + 0.5 * w) - vol_at(tc - 0.5 * w)) / w;
         o << tc << ',' << q << ',' << q * rho << '\n';
       }
-      write_file_atomic((dir / "flow_rate.csv").string(), o.str());
+      put((dir / "flow_rate.csv").string(), o.str());
     }
     {  // tracked particles
       std::ostringstream o;
@@ -701,15 +711,16 @@ class DischargeRecorder final : public Recorder {
         }
         o << '\n';
       }
-      write_file_atomic((dir / "tracked.csv").string(), o.str());
+      put((dir / "tracked.csv").string(), o.str());
       std::ostringstream e;
       e.precision(10);
       e << "particle,id,t_start_s,t_end_s,below_floor\n";
       for (size_t r = 0; r + 5 <= ff_events_.size(); r += 5)
         e << ff_events_[r] << ',' << ff_events_[r + 1] << ',' << ff_events_[r + 2] << ','
           << ff_events_[r + 3] << ',' << ff_events_[r + 4] << '\n';
-      write_file_atomic((dir / "free_fall.csv").string(), e.str());
+      put((dir / "free_fall.csv").string(), e.str());
     }
+    return failed;
   }
 
   const RunConfig& rc_;

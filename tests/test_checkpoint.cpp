@@ -31,6 +31,7 @@
 #include "io/config.hpp"
 #include "io/runner.hpp"
 #include "scratch.hpp"
+#include "summary_keys.hpp"
 
 using namespace granaria;
 namespace fs = std::filesystem;
@@ -404,6 +405,89 @@ TEST(Checkpoint, SigtermedSiloRunLeavesNoSnapshotTheStraightRunLacks) {
   EXPECT_EQ(summary_digest(b), summary_digest(a));
   EXPECT_EQ(listing(b), listing(a));
   EXPECT_EQ(read_text(b / "snapshots.xdmf"), read_text(a / "snapshots.xdmf"));
+}
+
+// Held at its first checkpoint (step 1,500), a silo run loses its snapshot folder (a file now
+// stands there): the snapshot of step 2,000 cannot be written. The run stops after that step
+// with exit 1, a summary naming the error and the log naming the checkpoint to resume from --
+// it writes none past it, as the recorders' state holds half a step's record. Once the folder
+// is back, resume ends with the straight run's state, snapshots, index and records.
+TEST(Checkpoint, ASnapshotThatCannotBeWrittenStopsTheRunAndItsResumeFinishesIt) {
+  const fs::path cfg = config_in(fresh_dir("silo_snapfail"),
+                                 adhesive_silo() + "[snapshots]\ninterval_steps = 1000\n[checkpoint]\nevery_steps = 1500\n");
+  const fs::path a = cfg.parent_path() / "straight", b = cfg.parent_path() / "failed";
+  ASSERT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --out " + sh_quote(a)), 0);
+  const pid_t pid = spawn({"run", cfg.string(), "--out", b.string(), "--threads", "1"},
+                          {"GRANARIA_TEST_PAUSE_IN_CHECKPOINT_WRITE=0.5"});
+  ASSERT_TRUE(wait_for([&] { return has_tmp(b); }, 30));
+  fs::rename(b / "snapshots", b / "snapshots.away");
+  std::ofstream(b / "snapshots") << "not a folder\n";
+  ASSERT_EQ(wait_exit(pid), io::kError);
+  const std::string summary = read_text(b / "summary.json"), log = read_text(b / "run.log");
+  EXPECT_HAS(summary, "\"exit_reason\": \"output_error\"");
+  EXPECT_HAS(summary, "\"error\": \"after step 2000: ");
+  EXPECT_HAS(summary, "\"steps\": 2000,");
+  EXPECT_EQ(testing_docs::undocumented_summary_keys(summary), "");
+  const auto ck = io::list_checkpoints(b.string());
+  ASSERT_EQ(ck.size(), 1u);
+  EXPECT_EQ(io::read_checkpoint(ck[0]).step, 1500u);
+  EXPECT_HAS(log, "resume from " + ck[0] + " with: granaria resume " + b.string());
+  fs::remove(b / "snapshots");
+  fs::rename(b / "snapshots.away", b / "snapshots");
+  ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
+  EXPECT_EQ(summary_digest(b), summary_digest(a));
+  EXPECT_EQ(read_text(b / "snapshots.xdmf"), read_text(a / "snapshots.xdmf"));
+  auto listing = [](const fs::path& d) {
+    std::set<std::string> names;
+    for (const auto& e : fs::directory_iterator(d)) names.insert(e.path().filename().string());
+    return names;
+  };
+  EXPECT_EQ(listing(b / "snapshots"), listing(a / "snapshots"));
+  EXPECT_GE(listing(a / "snapshots").size(), 3u);
+  int compared = 0;
+  for (const auto& e : fs::directory_iterator(a)) {
+    if (e.path().extension() != ".csv") continue;
+    EXPECT_EQ(read_text(b / e.path().filename()), read_text(e.path())) << e.path().filename();
+    ++compared;
+  }
+  EXPECT_GE(compared, 3);
+}
+
+// A silo run whose removed.csv cannot be written at its end (a folder stands at its temporary
+// name) still writes every other file and its summary, which names the failure; it exits 1.
+// Resume then writes the outputs again from the end's checkpoint, steps no further, and they
+// are the straight run's.
+TEST(Checkpoint, AnOutputThatCannotBeWrittenAtTheEndIsNamedAndResumeWritesItAgain) {
+  const fs::path cfg = config_in(fresh_dir("silo_endfail"), adhesive_silo() + "[checkpoint]\nevery_steps = 1500\n");
+  const fs::path a = cfg.parent_path() / "straight", b = cfg.parent_path() / "failed";
+  ASSERT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --out " + sh_quote(a)), 0);
+  const pid_t pid = spawn({"run", cfg.string(), "--out", b.string(), "--threads", "1"},
+                          {"GRANARIA_TEST_PAUSE_IN_CHECKPOINT_WRITE=0.2"});
+  ASSERT_TRUE(wait_for([&] { return has_tmp(b); }, 30));
+  fs::create_directories(b / "removed.csv.tmp");
+  ASSERT_EQ(wait_exit(pid), io::kError);
+  const std::string summary = read_text(b / "summary.json");
+  EXPECT_EQ(summary_digest(b), summary_digest(a));
+  EXPECT_HAS(summary, "\"output_errors\": \"discharge: cannot write " + (b / "removed.csv.tmp").string());
+  EXPECT_HAS(summary, "\"t_50\": ");  // the discharge's keys are there
+  EXPECT_EQ(testing_docs::undocumented_summary_keys(summary), "");
+  EXPECT_FALSE(fs::exists(b / "removed.csv"));
+  for (const char* f : {"discharge.csv", "flow_rate.csv", "tracked.csv"})
+    EXPECT_EQ(read_text(b / f), read_text(a / f)) << f;
+  EXPECT_HAS(read_text(b / "run.log"), "1 output(s) not written; once the cause is fixed, `granaria resume " + b.string() + "` writes them again from ");
+  fs::remove(b / "removed.csv.tmp");
+  const std::string step_before = io::list_checkpoints(b.string()).at(0);
+  ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
+  EXPECT_EQ(io::list_checkpoints(b.string()).at(0), step_before);  // no step further
+  EXPECT_EQ(summary_digest(b), summary_digest(a));
+  EXPECT_EQ(read_text(b / "summary.json").find("output_errors"), std::string::npos);
+  for (const auto& e : fs::directory_iterator(a)) {
+    if (e.path().extension() != ".csv") continue;
+    EXPECT_EQ(read_text(b / e.path().filename()), read_text(e.path())) << e.path().filename();
+  }
+  // A second resume finds the summary its state's: nothing written.
+  ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
+  EXPECT_HAS(read_text(b / "run.log"), "summary.json is this state's: nothing written");
 }
 
 TEST(Checkpoint, KillNineAtSeveralMomentsThenResumeReachesTheSameDigest) {
