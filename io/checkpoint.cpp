@@ -618,12 +618,12 @@ std::string write_checkpoint(const std::string& run_dir, const Simulation& sim,
     fs::remove(tmp, ec);
     throw std::runtime_error("cannot write checkpoint " + tmp + ": " + what);
   };
-  // Built in memory, then written (h5::create_memory_file: HDF5 does no file I/O).
-  std::vector<unsigned char> img;
+  // Built in memory, then written (h5::MemoryFile: HDF5 does no file I/O).
+  h5::Image img;
   {
     Hid fcpl(H5Pcreate(H5P_FILE_CREATE), H5Pclose);
     H5Pset_userblock(fcpl, kUserBlock);
-    Hid file(h5::create_memory_file(fcpl), H5Fclose);
+    h5::MemoryFile file(fcpl);
     Hid lcpl(H5Pcreate(H5P_LINK_CREATE), H5Pclose);
     H5Pset_create_intermediate_group(lcpl, 1);
     for (const char* g : {"/recorders"}) {
@@ -685,7 +685,7 @@ std::string write_checkpoint(const std::string& run_dir, const Simulation& sim,
     write_num_attr<uint64_t>(file, "pair_contact_count", pc.a.size());
     write_num_attr<uint64_t>(file, "wall_contact_count", wc.a.size());
     write_string_attr(file, "checksum_sha256", checksum);
-    img = h5::take_image(file.release());
+    img = file.image();
   }
   // The file: the header in the user block, then the image (what follows the user block).
   Sha256 body;

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <numeric>
@@ -37,36 +38,93 @@ hid_t untimed(hid_t cls) {
 }
 }  // namespace
 
-hid_t create_memory_file(hid_t fcpl) {
+// The buffer the core driver allocates with these callbacks, and its size; at close it is
+// kept, not freed.
+struct MemoryFile::Handover {
+  unsigned char* buffer = nullptr;
+  size_t size = 0;
+  unsigned char* kept = nullptr;
+  size_t kept_size = 0;
+};
+namespace {
+MemoryFile::Handover* handover(void* u) { return static_cast<MemoryFile::Handover*>(u); }
+void* image_malloc(size_t n, H5FD_file_image_op_t, void* u) {
+  void* p = std::malloc(n);
+  if (p) handover(u)->buffer = static_cast<unsigned char*>(p), handover(u)->size = n;
+  return p;
+}
+void* image_memcpy(void* d, const void* s, size_t n, H5FD_file_image_op_t, void*) { return std::memcpy(d, s, n); }
+void* image_realloc(void* p, size_t n, H5FD_file_image_op_t, void* u) {
+  void* q = std::realloc(p, n);
+  if (q) handover(u)->buffer = static_cast<unsigned char*>(q), handover(u)->size = n;
+  return q;
+}
+herr_t image_free(void* p, H5FD_file_image_op_t op, void* u) {
+  MemoryFile::Handover* h = handover(u);
+  if (op == H5FD_FILE_IMAGE_OP_FILE_CLOSE && p == h->buffer && !h->kept) {
+    h->kept = h->buffer, h->kept_size = h->size;
+  } else {
+    std::free(p);
+  }
+  h->buffer = nullptr, h->size = 0;
+  return 0;
+}
+void* udata_copy(void* u) { return u; }  // the property lists' copies share the one Handover
+herr_t udata_free(void*) { return 0; }
+}  // namespace
+
+Image& Image::operator=(Image&& o) noexcept {
+  if (this != &o) std::free(buf_), buf_ = o.buf_, offset_ = o.offset_, size_ = o.size_, o.buf_ = nullptr;
+  return *this;
+}
+Image::~Image() { std::free(buf_); }
+
+MemoryFile::MemoryFile(hid_t fcpl) : handover_(std::make_unique<Handover>()) {
   static std::atomic<unsigned> serial{0};  // core files are named; any unique name will do
+  const hid_t own_fcpl = fcpl == H5P_DEFAULT ? untimed(H5P_FILE_CREATE) : -1;  // the root group's times
   const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
-  check(fapl, "H5Pcreate");
-  check(H5Pset_fapl_core(fapl, size_t(1) << 20, 0), "H5Pset_fapl_core");
+  H5FD_file_image_callbacks_t cb{.image_malloc = image_malloc, .image_memcpy = image_memcpy,
+                                 .image_realloc = image_realloc, .image_free = image_free,
+                                 .udata_copy = udata_copy, .udata_free = udata_free,
+                                 .udata = handover_.get()};
+  const bool set = fapl >= 0 && H5Pset_fapl_core(fapl, size_t(1) << 20, 0) >= 0 &&
+                   H5Pset_file_image_callbacks(fapl, &cb) >= 0;
   const std::string name = "granaria-memory-" + std::to_string(serial++);
-  const hid_t f = H5Fcreate(name.c_str(), H5F_ACC_TRUNC, fcpl, fapl);
-  H5Pclose(fapl);
-  if (f < 0) throw std::runtime_error("HDF5: cannot create a file in memory");
-  return f;
+  if (set) id_ = H5Fcreate(name.c_str(), H5F_ACC_TRUNC, own_fcpl >= 0 ? own_fcpl : fcpl, fapl);
+  if (fapl >= 0) H5Pclose(fapl);
+  if (own_fcpl >= 0) H5Pclose(own_fcpl);
+  if (id_ < 0) throw std::runtime_error("HDF5: cannot create a file in memory");
 }
-hid_t create_file() {
-  const hid_t fcpl = untimed(H5P_FILE_CREATE);  // the root group's times
-  const hid_t f = create_memory_file(fcpl);
-  H5Pclose(fcpl);
-  return f;
+MemoryFile::~MemoryFile() {
+  if (id_ >= 0) H5Fclose(id_);
+  std::free(handover_->kept);
 }
-std::vector<unsigned char> take_image(hid_t file) {
-  std::vector<unsigned char> img;
-  const ssize_t n = H5Fflush(file, H5F_SCOPE_GLOBAL) < 0 ? -1 : H5Fget_file_image(file, nullptr, 0);
-  if (n >= 0) img.resize(size_t(n));
-  const bool ok = n >= 0 && H5Fget_file_image(file, img.data(), img.size()) == n;
-  const bool closed = H5Fclose(file) >= 0;  // in memory: no I/O to fail
-  // The image starts with the superblock's signature (the user block is not in it).
+Image MemoryFile::image() {
+  // The image is the file after its user block, to the end of its allocated space
+  // (H5Fget_file_image's size); the buffer holds the user block's bytes before it.
+  hsize_t ub = 0;
+  const hid_t fcpl = H5Fget_create_plist(id_);
+  const bool ub_ok = fcpl >= 0 && H5Pget_userblock(fcpl, &ub) >= 0;
+  if (fcpl >= 0) H5Pclose(fcpl);
+  const ssize_t n = ub_ok && H5Fflush(id_, H5F_SCOPE_GLOBAL) >= 0 ? H5Fget_file_image(id_, nullptr, 0) : -1;
+  const bool closed = H5Fclose(id_) >= 0;  // in memory: no I/O to fail
+  id_ = -1;
+  Handover& h = *handover_;
+  const size_t end = size_t(ub) + (n > 0 ? size_t(n) : 0);
+  if (h.kept && h.kept_size < end) {  // space allocated but never written reads as zeros
+    auto* grown = static_cast<unsigned char*>(std::realloc(h.kept, end));
+    if (grown) std::memset(grown + h.kept_size, 0, end - h.kept_size), h.kept = grown, h.kept_size = end;
+  }
+  const bool whole = h.kept && h.kept_size >= end;
+  Image img(whole ? h.kept : nullptr, size_t(ub), whole ? end - size_t(ub) : 0);
+  if (whole) h.kept = nullptr;
+  // The image starts with the superblock's signature.
   static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
-  const bool signed_ok = img.size() >= 8 && std::equal(sig, sig + 8, img.begin());
-  if (!ok || !closed || !signed_ok) throw std::runtime_error("HDF5: cannot take the image of a file built in memory");
+  if (n < 8 || !closed || !whole || !std::equal(sig, sig + 8, img.data()))
+    throw std::runtime_error("HDF5: cannot take the image of a file built in memory");
   return img;
 }
-void write_image(const std::string& path, const std::string& prefix, const std::vector<unsigned char>& image) {
+void write_image(const std::string& path, const std::string& prefix, const Image& image) {
   auto fail = [&](const char* what, int fd) {
     const std::string why = std::strerror(errno);
     if (fd >= 0) ::close(fd);
@@ -229,7 +287,7 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
   std::iota(order.begin(), order.end(), size_t(0));
   std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return P.id[a] < P.id[b]; });
   const std::string tmp = path + ".tmp";
-  hid_t f = h5::create_file();
+  h5::MemoryFile f;
   h5::attr_str(f, "format", "granaria-packing");
   h5::attr_num(f, "version", 1);
   h5::attr_num(f, "dim", sim.scene().dim);
@@ -256,7 +314,7 @@ void save_packing(const std::string& path, const Simulation& sim, double bed_hei
   hid_t cw = h5::create_group(c, "walls");
   write_contacts(cw, sim.export_contacts(true));
   H5Gclose(cw), H5Gclose(c);
-  const std::vector<unsigned char> img = h5::take_image(f);
+  const h5::Image img = f.image();
   try {
     h5::write_image(tmp, "", img);
   } catch (const std::runtime_error& e) {

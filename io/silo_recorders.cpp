@@ -77,7 +77,7 @@ void write_snapshot_h5(const std::string& path, const Simulation& sim,
     layer[k] = P.id[k] < layer_by_id.size() ? int32_t(layer_by_id[P.id[k]]) : -1;
   }
   const std::string tmp = path + ".tmp";
-  hid_t f = h5::create_file();
+  h5::MemoryFile f;
   h5::attr_num(f, "time", sim.time());
   h5::attr_num(f, "step", double(sim.step()));
   h5::write(f, "position", pos.data(), n, 3);
@@ -86,7 +86,7 @@ void write_snapshot_h5(const std::string& path, const Simulation& sim,
   h5::write(f, "id", P.id.data(), n, 1);
   h5::write(f, "class", cls.data(), n, 1);
   h5::write(f, "layer", layer.data(), n, 1);
-  const std::vector<unsigned char> img = h5::take_image(f);
+  const h5::Image img = f.image();
   try {
     h5::write_image(tmp, "", img);
   } catch (const std::runtime_error& e) {

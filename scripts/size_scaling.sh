@@ -15,6 +15,9 @@
 # (filling, the first list build, the first touch of the buffers) cancels; the median of
 # REPEAT = max(1, 50,000 / N) pairs. "whole" is wall(2 S) / (2 S N), set-up included. The peak
 # RSS is the longer run's.
+# ROUNDS=R (default 1) runs the list of sizes R times, interleaved; it then prints, per round
+# and as the median, each size's steady cost over the mean of the smallest size's rows in the
+# same round (with 5000 500000 5000: the large store beside the small one before and after it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 THREADS=${1:-1}
@@ -29,7 +32,10 @@ case $SCENE in
 esac
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-printf '%-9s %8s %8s %14s %14s %12s %12s\n' particles threads steps 'whole ns/p-s' 'steady ns/p-s' peak_RSS_MB KB/particle
+ROUNDS=${ROUNDS:-1}
+printf '%-9s %8s %8s %14s %14s %12s %12s %6s\n' particles threads steps 'whole ns/p-s' 'steady ns/p-s' peak_RSS_MB KB/particle round
+: > "$tmp/rows"
+for round in $(seq "$ROUNDS"); do
 for n in "${SIZES[@]}"; do
   if [ "$SCENE" = bed ]; then
     K=$(/usr/bin/python3 -c "import math;k=math.isqrt($n//5000);print(k if 5000*k*k==$n else 0)")
@@ -82,14 +88,32 @@ TOML
     /usr/bin/python3 -c "import json;print(json.load(open('$tmp/r$n/summary.json'))['wall_s'])" >> "$tmp/wall$n"
   done
   done
-  /usr/bin/python3 - "$n" "$THREADS" "$s1" "$(cat "$tmp/rss$n")" $(cat "$tmp/wall$n") <<'PY'
+  /usr/bin/python3 - "$n" "$THREADS" "$s1" "$(cat "$tmp/rss$n")" "$round" "$tmp/rows" $(cat "$tmp/wall$n") <<'PY'
 import statistics, sys
-n, th, s1, rss = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
-w = [float(x) for x in sys.argv[5:]]
+n, th, s1, rss, rnd = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
+w = [float(x) for x in sys.argv[7:]]
 w1, w2 = w[0::2], w[1::2]
 whole = statistics.median(w2) / (2 * s1 * n)
 steady = statistics.median(b - a for a, b in zip(w1, w2)) / (s1 * n)
-print('%-9d %8d %8d %14.1f %14.1f %12.1f %12.3f' % (n, th, 2 * s1, 1e9 * whole, 1e9 * steady,
-      rss / 1024, rss / n))
+print('%-9d %8d %8d %14.1f %14.1f %12.1f %12.3f %6d' % (n, th, 2 * s1, 1e9 * whole, 1e9 * steady,
+      rss / 1024, rss / n, rnd))
+open(sys.argv[6], 'a').write('%d %d %.6g\n' % (rnd, n, 1e9 * steady))
 PY
 done
+done
+/usr/bin/python3 - "$tmp/rows" <<'PY'
+import statistics, sys
+rows = [l.split() for l in open(sys.argv[1])]
+rows = [(int(r), int(n), float(c)) for r, n, c in rows]
+small = min(n for _, n, _ in rows)
+sizes = sorted({n for _, n, _ in rows if n != small})
+if not sizes:
+    sys.exit(0)
+print('steady cost over the mean of the %d-sphere rows of the same round:' % small)
+for n in sizes:
+    per = []
+    for r in sorted({r for r, _, _ in rows}):
+        base = [c for q, m, c in rows if q == r and m == small]
+        per += [c / statistics.mean(base) for q, m, c in rows if q == r and m == n]
+    print('  %d: %s  (median %.3f)' % (n, ' / '.join('%.3f' % x for x in per), statistics.median(per)))
+PY
