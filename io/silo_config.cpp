@@ -1,12 +1,23 @@
 // [silo], [settle], [discharge], [snapshots]: parsing and the walls the silo generates.
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 
 #include "io/config.hpp"
 #include "io/silo.hpp"
 
 namespace granaria::io {
 namespace {
+
+// A file or folder the run writes in its run folder: a relative path that stays inside it (no
+// absolute path, no `..`), so a run never writes over another's files.
+void inside_run_folder(Tab& t, const std::string& k, const std::string& v) {
+  const std::filesystem::path p(v);
+  if (v.empty()) t.fail(k, "must not be empty");
+  if (p.is_absolute()) t.fail(k, "must be a path inside the run folder, not the absolute '" + v + "'");
+  for (const auto& part : p)
+    if (part == "..") t.fail(k, "must be a path inside the run folder, without '..' ('" + v + "')");
+}
 
 // A list of numbers (any length >= 1); the default is written back to the resolved config.
 std::vector<double> nums(Tab& t, const std::string& k, const std::vector<double>& def) {
@@ -118,6 +129,7 @@ void parse_silo_sections(Tab& top, SceneSpec& s, RunConfig& rc,
     st.min_time_s = t.num("min_time_s", st.min_time_s);
     st.check_interval_steps = positive_steps(t, "check_interval_steps", 100, false);
     st.packing_file = t.str("packing_file", st.packing_file);
+    inside_run_folder(t, "packing_file", st.packing_file);
     if (!(st.ke_per_particle_J > 0)) t.fail("ke_per_particle_J", "must be > 0 (J)");
     if (!(st.min_time_s >= 0)) t.fail("min_time_s", "must be >= 0 (s)");
     t.finish();
@@ -175,7 +187,7 @@ void parse_silo_sections(Tab& top, SceneSpec& s, RunConfig& rc,
     sn.folder = t.str("folder", sn.folder);
     sn.layers = int(t.integer("layers", sn.layers));
     if (sn.layers < 1) t.fail("layers", "must be >= 1");
-    if (sn.folder.empty()) t.fail("folder", "must not be empty");
+    inside_run_folder(t, "folder", sn.folder);
     t.finish();
   }
   rc.silo = setup;

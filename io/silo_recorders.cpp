@@ -224,6 +224,7 @@ class SettleRecorder final : public Recorder {
     double top = 0;
     for (size_t k = 0; k < P.size(); ++k) top = std::max(top, P.y[k] + P.radius[k] - floor);
     const std::string file = (fs::path(dir_) / rc_.silo->settle.packing_file).string();
+    fs::create_directories(fs::path(file).parent_path());  // packing_file may name a sub-folder
     save_packing(file, sim, H);
     const size_t n = P.size();
     std::ostringstream o;

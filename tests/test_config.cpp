@@ -266,3 +266,26 @@ TEST(Config, SetIntoAMissingArrayNamesIt) {
   no_walls.erase(no_walls.find("[[walls]]"), no_walls.find("[[particles.explicit]]") - no_walls.find("[[walls]]"));
   expect_rejected({"walls.0.enabled=false"}, {"walls.0.enabled", "has no array 'walls'", "[silo]"}, no_walls);
 }
+
+// The snapshot folder and the settle packing are written in the run folder (docs/config.md):
+// a path that leaves it (absolute, or with ..) could write over another run's files.
+TEST(Config, OutputPathsThatLeaveTheRunFolderAreRejected) {
+  const std::string root = GRANARIA_SOURCE_DIR;
+  auto message = [&](const std::string& cfg, const std::string& set) {
+    try {
+      (void)io::load_config(root + "/configs/" + cfg, {set});
+      return std::string("accepted");
+    } catch (const InputError& e) {
+      return std::string(e.what());
+    }
+  };
+  for (const std::string v : {"/tmp/elsewhere", "../other_run/snapshots", "a/../../b"}) {
+    const std::string m = message("hard.toml", "snapshots.folder=\"" + v + "\"");
+    EXPECT_NE(m.find("snapshots.folder"), std::string::npos) << m;
+    EXPECT_NE(m.find("inside the run folder"), std::string::npos) << m;
+    EXPECT_NE(m.find("hard.toml"), std::string::npos) << m;
+  }
+  EXPECT_NE(message("fill.toml", "settle.packing_file=\"../packing.h5\"").find("settle.packing_file"), std::string::npos);
+  EXPECT_EQ(message("hard.toml", "snapshots.folder=\"frames/a\""), "accepted");
+  EXPECT_EQ(message("fill.toml", "settle.packing_file=\"out/packing.h5\""), "accepted");
+}
