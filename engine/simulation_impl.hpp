@@ -256,6 +256,9 @@ class SimulationT final : public Simulation {
       });
     }
     energy_window_.clear();
+    // The contacts a checkpoint or packing holds are those in range at its step (export_contacts):
+    // its contact counts until the next step (a resumed run that ends at once reports them).
+    (walls ? active_walls_ : active_pairs_) = n;
     // Carried into the slots by id key when the list is built at the next step.
     std::vector<uint32_t> order(n);
     for (uint32_t k = 0; k < n; ++k) order[k] = k;

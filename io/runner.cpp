@@ -214,13 +214,18 @@ RunOutcome drive(RunContext& ctx) {
   // Particle-steps actually computed: the count changes when recorders remove particles.
   double particle_steps = 0;
   const size_t n_start = P.size();
+  const Recorder* failing = nullptr;  // the recorder in on_step (one that throws: its output failed)
   auto hook = [&](Simulation& s) {
     particle_steps += double(s.particles().size());
-    for (auto& r : ctx.recorders)
-      if (!r->on_step(s)) {
+    for (auto& r : ctx.recorders) {
+      failing = r.get();
+      const bool go_on = r->on_step(s);
+      failing = nullptr;
+      if (!go_on) {
         stop_reason = r->stop_reason();
         return false;
       }
+    }
     checkpoints.after_step(s);
     if (StopSignals::requested()) {
       interrupted = true;
@@ -258,18 +263,23 @@ RunOutcome drive(RunContext& ctx) {
                  std::min(0.5, 0.5 * rc.dt_fraction), rc.dt_fraction);
     out.diagnostic_checkpoint = write_diagnostic(ctx, sim);
   } catch (const std::exception& e) {
+    if (!failing) throw;  // not a recorder's: as before (exit 1, the message)
     // A recorder's output failed after a completed step (a full disk, a folder gone). Its
     // state may hold half of the step's record, so no checkpoint now: resume goes on from the
     // newest one, and writes again what this run wrote after it.
-    error = fmt::format("after step {}: {}", sim.step(), e.what());
+    error = fmt::format("after step {}: {}: {}", sim.step(), failing->name(), e.what());
     out.exit_reason = "output_error";
-    out.exit_code = dynamic_cast<const InputError*>(&e) ? kInputError : kError;
+    out.exit_code = kError;
     stopped_by_output = true;
     const auto ck = list_checkpoints(ctx.dir);
     log->error("{}", error);
+    // --steps: the newest checkpoint may be at an earlier run's end, which resume would extend
+    // to run.steps.
+    const std::string steps = total != rc.steps ? fmt::format(" --steps {}", total) : "";
     log->error("the run stops here; {}", ck.empty()
-        ? std::string("no checkpoint to resume from: once the cause is fixed, run it again")
-        : fmt::format("once the cause is fixed, resume from {} with: granaria resume {}", ck.front(), dir.string()));
+        ? fmt::format("no checkpoint to resume from: once the cause is fixed, run it again with --force "
+                      "(it replaces this folder's outputs)")
+        : fmt::format("once the cause is fixed, resume from {} with: granaria resume {}{}", ck.front(), dir.string(), steps));
   }
   // Always at the end of a run, unless it blew up (a non-physical state is no restart point) or
   // an output failed mid-step. (An ended run resumed: the checkpoint it resumed from is this state's.)
@@ -326,30 +336,35 @@ RunOutcome drive(RunContext& ctx) {
   if (!not_written.empty()) j.str("output_errors", not_written);
   if (!error.empty()) j.str("error", error);
   if (!out.diagnostic_checkpoint.empty()) j.str("diagnostic_checkpoint", out.diagnostic_checkpoint);
+  bool summary_written = true;
   try {
     write_file_atomic((dir / "summary.json").string(), j.dump() + "\n");
   } catch (const std::exception& e) {
     output_errors.push_back(e.what());
+    summary_written = false;
     log->error("summary not written: {}", e.what());
   }
   if (!output_errors.empty()) {
     if (out.exit_code == kOk) out.exit_code = kError;
     // resume of an ended run whose summary is not its state's writes the outputs again
-    // (--steps: to that end, not on to run.steps).
+    // (--steps: to that end, not on to run.steps). Not after a blow-up: it would run into it.
     const std::string steps = total != rc.steps ? fmt::format(" --steps {}", total) : "";
     const auto ck = list_checkpoints(ctx.dir);
-    if (ck.empty())
-      log->error("{} output(s) not written, and no checkpoint to write them from: once the cause is "
-                 "fixed, run again", output_errors.size());
+    const size_t nf = output_errors.size();
+    if (out.exit_code == kBlowUp)
+      log->error("{} failure(s) writing the outputs (above)", nf);
+    else if (ck.empty())
+      log->error("{} failure(s) writing the outputs (above), and no checkpoint to write them from: once "
+                 "the cause is fixed, run again with --force (it replaces this folder's outputs)", nf);
     else
-      log->error("{} output(s) not written; once the cause is fixed, `granaria resume {}{}` writes "
-                 "them again from {}{}", output_errors.size(), dir.string(), steps, ck.front(),
-                 last_ckpt.empty() ? " (the end's checkpoint was not written: it runs on from there)" : "");
+      log->error("{} failure(s) writing the outputs (above); once the cause is fixed, `granaria resume {}{}` "
+                 "writes them again from {}{}", nf, dir.string(), steps, ck.front(),
+                 last_ckpt.empty() && ended_by.empty() ? " (the end's checkpoint was not written: it runs on from there)" : "");
   }
   log->info("done: {} steps in {:.3f} s, {:.4g} particle-steps/s, exit_reason {}", out.steps,
             out.wall_s, out.particle_steps_per_s, out.exit_reason);
   log->info("state_digest {}", out.state_digest);
-  log->info("figures in {} (keys: docs/cli.md)", (dir / "summary.json").string());
+  if (summary_written) log->info("figures in {} (keys: docs/cli.md)", (dir / "summary.json").string());
   log->flush();
   return out;
 }

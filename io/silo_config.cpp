@@ -10,13 +10,20 @@ namespace granaria::io {
 namespace {
 
 // A file or folder the run writes in its run folder: a relative path that stays inside it (no
-// absolute path, no `..`), so a run never writes over another's files.
-void inside_run_folder(Tab& t, const std::string& k, const std::string& v) {
+// absolute path, no `..`) and out of its checkpoint folders, so a run never writes over another's
+// files or its own checkpoints. A file must be named *.h5 (not the run's config, log, summary or
+// records).
+void inside_run_folder(Tab& t, const std::string& k, const std::string& v, bool file) {
   const std::filesystem::path p(v);
   if (v.empty()) t.fail(k, "must not be empty");
   if (p.is_absolute()) t.fail(k, "must be a path inside the run folder, not the absolute '" + v + "'");
   for (const auto& part : p)
     if (part == "..") t.fail(k, "must be a path inside the run folder, without '..' ('" + v + "')");
+  const std::string first = p.begin()->string();
+  if (first == "checkpoints" || first == "blowup")
+    t.fail(k, "must not be in the run's " + first + " folder ('" + v + "')");
+  if (file && (p.extension() != ".h5" || p.stem().empty()))
+    t.fail(k, "must name an HDF5 file, NAME.h5, inside the run folder ('" + v + "')");
 }
 
 // A list of numbers (any length >= 1); the default is written back to the resolved config.
@@ -129,7 +136,7 @@ void parse_silo_sections(Tab& top, SceneSpec& s, RunConfig& rc,
     st.min_time_s = t.num("min_time_s", st.min_time_s);
     st.check_interval_steps = positive_steps(t, "check_interval_steps", 100, false);
     st.packing_file = t.str("packing_file", st.packing_file);
-    inside_run_folder(t, "packing_file", st.packing_file);
+    inside_run_folder(t, "packing_file", st.packing_file, true);
     if (!(st.ke_per_particle_J > 0)) t.fail("ke_per_particle_J", "must be > 0 (J)");
     if (!(st.min_time_s >= 0)) t.fail("min_time_s", "must be >= 0 (s)");
     t.finish();
@@ -187,7 +194,7 @@ void parse_silo_sections(Tab& top, SceneSpec& s, RunConfig& rc,
     sn.folder = t.str("folder", sn.folder);
     sn.layers = int(t.integer("layers", sn.layers));
     if (sn.layers < 1) t.fail("layers", "must be >= 1");
-    inside_run_folder(t, "folder", sn.folder);
+    inside_run_folder(t, "folder", sn.folder, false);
     t.finish();
   }
   rc.silo = setup;

@@ -87,7 +87,10 @@ MemoryFile::MemoryFile(hid_t fcpl) : handover_(std::make_unique<Handover>()) {
                                  .image_realloc = image_realloc, .image_free = image_free,
                                  .udata_copy = udata_copy, .udata_free = udata_free,
                                  .udata = handover_.get()};
+  // Strong close: H5Fclose closes every object left open (a write that threw), so the driver,
+  // which holds the Handover's address, is gone when the Handover is.
   const bool set = fapl >= 0 && H5Pset_fapl_core(fapl, size_t(1) << 20, 0) >= 0 &&
+                   H5Pset_fclose_degree(fapl, H5F_CLOSE_STRONG) >= 0 &&
                    H5Pset_file_image_callbacks(fapl, &cb) >= 0;
   const std::string name = "granaria-memory-" + std::to_string(serial++);
   if (set) id_ = H5Fcreate(name.c_str(), H5F_ACC_TRUNC, own_fcpl >= 0 ? own_fcpl : fcpl, fapl);
@@ -129,7 +132,7 @@ void write_image(const std::string& path, const std::string& prefix, const Image
     const std::string why = std::strerror(errno);
     if (fd >= 0) ::close(fd);
     std::error_code ec;
-    std::filesystem::remove(path, ec);
+    if (!std::filesystem::is_directory(path, ec)) std::filesystem::remove(path, ec);  // ours, not a folder there
     throw std::runtime_error(std::string("cannot ") + what + " " + path + ": " + why);
   };
   const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);

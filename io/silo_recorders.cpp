@@ -224,14 +224,24 @@ class SettleRecorder final : public Recorder {
     double top = 0;
     for (size_t k = 0; k < P.size(); ++k) top = std::max(top, P.y[k] + P.radius[k] - floor);
     const std::string file = (fs::path(dir_) / rc_.silo->settle.packing_file).string();
-    fs::create_directories(fs::path(file).parent_path());  // packing_file may name a sub-folder
-    save_packing(file, sim, H);
+    // Both files tried, and the keys given, before a failure is thrown.
+    std::string failed;
+    try {
+      fs::create_directories(fs::path(file).parent_path());  // packing_file may name a sub-folder
+      save_packing(file, sim, H);
+    } catch (const std::exception& e) {
+      failed = e.what();
+    }
     const size_t n = P.size();
     std::ostringstream o;
     o.precision(8);
     o << "time_s,ke_per_particle_J\n";
     for (size_t k = 0; k + 1 < hist_.size(); k += 2) o << hist_[k] << ',' << hist_[k + 1] << '\n';
-    write_file_atomic((fs::path(dir_) / "settle.csv").string(), o.str());
+    try {
+      write_file_atomic((fs::path(dir_) / "settle.csv").string(), o.str());
+    } catch (const std::exception& e) {
+      failed += (failed.empty() ? "" : "; ") + std::string(e.what());
+    }
     j.boolean("settled", settled_)
         .num("settle_ke_threshold_J_per_particle", rc_.silo->settle.ke_per_particle_J)
         .num("ke_per_particle_J", n ? sim.kinetic_energy() / double(n) : 0.0)
@@ -241,6 +251,7 @@ class SettleRecorder final : public Recorder {
         .num("paper_bed_height_m", 0.068)
         .num("bed_height_ratio_to_paper", H / 0.068)
         .str("packing_file", file);
+    if (!failed.empty()) throw std::runtime_error(failed);
   }
   std::vector<NamedArray> state() const override {
     return {{"settle.settled", "1", {settled_ ? 1.0 : 0.0}}, {"settle.ke", "J", {ke_}},
@@ -764,9 +775,15 @@ class SnapshotRecorder final : public Recorder {
   void on_finish(Simulation& sim, JsonObject& j) override {
     // The end's snapshot, unless a signal stopped the run: its resume goes on from this step,
     // and a snapshot here would be one a run never stopped does not write.
-    if (!interrupted_ && (entries_.empty() || entries_.back().time != sim.time())) write(sim);
+    std::string failed;  // the keys are given before a failure is thrown
+    try {
+      if (!interrupted_ && (entries_.empty() || entries_.back().time != sim.time())) write(sim);
+    } catch (const std::exception& e) {
+      failed = e.what();
+    }
     j.integer("snapshots", int64_t(entries_.size()))
         .str("snapshot_index", (fs::path(dir_) / "snapshots.xdmf").string());
+    if (!failed.empty()) throw std::runtime_error(failed);
   }
   std::vector<NamedArray> state() const override {
     NamedArray steps{"snapshots.step", "1", {}}, times{"snapshots.time", "s", {}},

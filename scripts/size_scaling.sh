@@ -33,6 +33,7 @@ esac
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 ROUNDS=${ROUNDS:-1}
+[[ $ROUNDS =~ ^[1-9][0-9]*$ ]] || { echo "size_scaling: ROUNDS must be a positive integer, not '$ROUNDS'" >&2; exit 2; }
 printf '%-9s %8s %8s %14s %14s %12s %12s %6s\n' particles threads steps 'whole ns/p-s' 'steady ns/p-s' peak_RSS_MB KB/particle round
 : > "$tmp/rows"
 for round in $(seq "$ROUNDS"); do

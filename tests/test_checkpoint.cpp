@@ -30,6 +30,7 @@
 #include "io/checkpoint.hpp"
 #include "io/config.hpp"
 #include "io/runner.hpp"
+#include "io/silo_h5.hpp"
 #include "scratch.hpp"
 #include "summary_keys.hpp"
 
@@ -416,8 +417,9 @@ TEST(Checkpoint, ASnapshotThatCannotBeWrittenStopsTheRunAndItsResumeFinishesIt) 
   const fs::path cfg = config_in(fresh_dir("silo_snapfail"),
                                  adhesive_silo() + "[snapshots]\ninterval_steps = 1000\n[checkpoint]\nevery_steps = 1500\n");
   const fs::path a = cfg.parent_path() / "straight", b = cfg.parent_path() / "failed";
-  ASSERT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --out " + sh_quote(a)), 0);
-  const pid_t pid = spawn({"run", cfg.string(), "--out", b.string(), "--threads", "1"},
+  // --steps below run.steps (4,000): the hint must keep that end.
+  ASSERT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --steps 3500 --out " + sh_quote(a)), 0);
+  const pid_t pid = spawn({"run", cfg.string(), "--out", b.string(), "--threads", "1", "--steps", "3500"},
                           {"GRANARIA_TEST_PAUSE_IN_CHECKPOINT_WRITE=0.5"});
   ASSERT_TRUE(wait_for([&] { return has_tmp(b); }, 30));
   fs::rename(b / "snapshots", b / "snapshots.away");
@@ -425,16 +427,16 @@ TEST(Checkpoint, ASnapshotThatCannotBeWrittenStopsTheRunAndItsResumeFinishesIt) 
   ASSERT_EQ(wait_exit(pid), io::kError);
   const std::string summary = read_text(b / "summary.json"), log = read_text(b / "run.log");
   EXPECT_HAS(summary, "\"exit_reason\": \"output_error\"");
-  EXPECT_HAS(summary, "\"error\": \"after step 2000: ");
+  EXPECT_HAS(summary, "\"error\": \"after step 2000: snapshots: ");
   EXPECT_HAS(summary, "\"steps\": 2000,");
   EXPECT_EQ(testing_docs::undocumented_summary_keys(summary), "");
   const auto ck = io::list_checkpoints(b.string());
   ASSERT_EQ(ck.size(), 1u);
   EXPECT_EQ(io::read_checkpoint(ck[0]).step, 1500u);
-  EXPECT_HAS(log, "resume from " + ck[0] + " with: granaria resume " + b.string());
+  EXPECT_HAS(log, "resume from " + ck[0] + " with: granaria resume " + b.string() + " --steps 3500\n");
   fs::remove(b / "snapshots");
   fs::rename(b / "snapshots.away", b / "snapshots");
-  ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
+  ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1 --steps 3500"), 0);
   EXPECT_EQ(summary_digest(b), summary_digest(a));
   EXPECT_EQ(read_text(b / "snapshots.xdmf"), read_text(a / "snapshots.xdmf"));
   auto listing = [](const fs::path& d) {
@@ -474,13 +476,21 @@ TEST(Checkpoint, AnOutputThatCannotBeWrittenAtTheEndIsNamedAndResumeWritesItAgai
   EXPECT_FALSE(fs::exists(b / "removed.csv"));
   for (const char* f : {"discharge.csv", "flow_rate.csv", "tracked.csv"})
     EXPECT_EQ(read_text(b / f), read_text(a / f)) << f;
-  EXPECT_HAS(read_text(b / "run.log"), "1 output(s) not written; once the cause is fixed, `granaria resume " + b.string() + "` writes them again from ");
+  EXPECT_HAS(read_text(b / "run.log"), "1 failure(s) writing the outputs (above); once the cause is fixed, `granaria resume " + b.string() + "` writes them again from ");
   fs::remove(b / "removed.csv.tmp");
   const std::string step_before = io::list_checkpoints(b.string()).at(0);
   ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
   EXPECT_EQ(io::list_checkpoints(b.string()).at(0), step_before);  // no step further
   EXPECT_EQ(summary_digest(b), summary_digest(a));
   EXPECT_EQ(read_text(b / "summary.json").find("output_errors"), std::string::npos);
+  // The contact counts are the end state's, though this resume ran no step.
+  auto line = [](const std::string& text, const std::string& key) {
+    const auto at = text.find("\"" + key + "\": ");
+    return at == std::string::npos ? std::string("none") : text.substr(at, text.find('\n', at) - at);
+  };
+  for (const char* k : {"pair_contacts", "wall_contacts"})
+    EXPECT_EQ(line(read_text(b / "summary.json"), k), line(read_text(a / "summary.json"), k));
+  EXPECT_NE(line(read_text(a / "summary.json"), "pair_contacts"), "\"pair_contacts\": 0,");
   for (const auto& e : fs::directory_iterator(a)) {
     if (e.path().extension() != ".csv") continue;
     EXPECT_EQ(read_text(b / e.path().filename()), read_text(e.path())) << e.path().filename();
@@ -928,4 +938,17 @@ TEST(CheckpointDamage, InfoReportsAndNeverThrows) {
   s = io::checkpoint_info(p.string(), &ok);
   EXPECT_FALSE(ok);
   EXPECT_HAS(s, "DOES NOT VERIFY");
+}
+
+// A file built in memory with an object left open (a write that threw before closing its
+// dataset) still closes and hands its buffer over: the driver must not outlive the file, whose
+// callbacks' data it points to.
+TEST(MemoryFile, AnObjectLeftOpenStillClosesTheFileAndHandsItsBytesOver) {
+  io::h5::MemoryFile f;
+  const hid_t g = H5Gcreate2(f, "left_open", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  ASSERT_GE(g, 0);
+  const io::h5::Image img = f.image();  // g is never closed by us
+  ASSERT_GE(img.size(), 8u);
+  EXPECT_EQ(std::string(reinterpret_cast<const char*>(img.data()) + 1, 3), "HDF");
+  EXPECT_LT(H5Iis_valid(g), 1);  // closed with the file
 }

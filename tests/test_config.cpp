@@ -285,7 +285,11 @@ TEST(Config, OutputPathsThatLeaveTheRunFolderAreRejected) {
     EXPECT_NE(m.find("inside the run folder"), std::string::npos) << m;
     EXPECT_NE(m.find("hard.toml"), std::string::npos) << m;
   }
-  EXPECT_NE(message("fill.toml", "settle.packing_file=\"../packing.h5\"").find("settle.packing_file"), std::string::npos);
+  // Nor over the run's own files: its config, log, summary, records or checkpoints.
+  for (const std::string v : {"../packing.h5", "config.toml", "run.log", "summary.json", "checkpoints/ckpt_000000000400.h5",
+                              "sub/", "."})
+    EXPECT_NE(message("fill.toml", "settle.packing_file=\"" + v + "\"").find("settle.packing_file"), std::string::npos) << v;
+  EXPECT_NE(message("hard.toml", "snapshots.folder=\"checkpoints\"").find("snapshots.folder"), std::string::npos);
   EXPECT_EQ(message("hard.toml", "snapshots.folder=\"frames/a\""), "accepted");
   EXPECT_EQ(message("fill.toml", "settle.packing_file=\"out/packing.h5\""), "accepted");
 }
