@@ -102,7 +102,14 @@ RunOutcome run_simulation(const RunConfig& rc, const RunOptions& opt) {
   auto sim = make_simulation(rc.scene);
   auto recorders = make_recorders(rc, dir.string());
   log->info("granaria {} run '{}' from {}", GRANARIA_VERSION, rc.name, rc.source.string());
-  for (auto& r : recorders) r->on_start(*sim);
+  for (auto& r : recorders) {
+    try {
+      r->on_start(*sim);
+    } catch (const std::exception& e) {  // in run.log too, not only on stderr
+      log->error("{} at step 0: {}", r->name(), e.what());
+      throw;
+    }
+  }
   RunContext ctx{rc, opt, dir.string(), log, *sim, recorders,
                  opt.steps >= 0 ? uint64_t(opt.steps) : rc.steps, omp_get_max_threads()};
   return drive(ctx);

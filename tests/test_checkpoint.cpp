@@ -455,6 +455,18 @@ TEST(Checkpoint, ASnapshotThatCannotBeWrittenStopsTheRunAndItsResumeFinishesIt) 
   EXPECT_GE(compared, 3);
 }
 
+// A snapshot that cannot be written at step 0 (a file stands at the folder's name) ends the run
+// before its first step with exit 1, and run.log says why, not only stderr.
+TEST(Checkpoint, AnOutputThatFailsAtTheStartIsNamedInTheRunLog) {
+  const fs::path cfg = config_in(fresh_dir("silo_startfail"), adhesive_silo() + "[snapshots]\ninterval_steps = 1000\n");
+  const fs::path b = cfg.parent_path() / "failed";
+  fs::create_directories(b);
+  std::ofstream(b / "snapshots") << "not a folder\n";
+  EXPECT_EQ(cli("run " + sh_quote(cfg) + " --threads 1 --force --out " + sh_quote(b)), io::kError);
+  EXPECT_HAS(read_text(b / "run.log"), "[error] snapshots at step 0: ");
+  EXPECT_FALSE(fs::exists(b / "checkpoints" / io::checkpoint_file_name(0)));
+}
+
 // A silo run whose removed.csv cannot be written at its end (a folder stands at its temporary
 // name) still writes every other file and its summary, which names the failure; it exits 1.
 // Resume then writes the outputs again from the end's checkpoint, steps no further, and they
