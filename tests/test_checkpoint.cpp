@@ -296,6 +296,24 @@ TEST(Checkpoint, CliRunThenResumeMatchesStraightRun) {
   EXPECT_HAS(read_text(b / "run.log"), "non-physics keys only: run.steps");
 }
 
+// The names of the files in folder d.
+static std::set<std::string> file_names(const fs::path& d) {
+  std::set<std::string> names;
+  for (const auto& e : fs::directory_iterator(d)) names.insert(e.path().filename().string());
+  return names;
+}
+
+// Run b's CSV records, compared byte for byte with run a's; returns how many a has.
+static int expect_same_csv_records(const fs::path& a, const fs::path& b) {
+  int compared = 0;
+  for (const auto& e : fs::directory_iterator(a)) {
+    if (e.path().extension() != ".csv") continue;
+    EXPECT_EQ(read_text(b / e.path().filename()), read_text(e.path())) << e.path().filename();
+    ++compared;
+  }
+  return compared;
+}
+
 // DIR (created) holding TEXT as DIR/silo.toml; returns that file.
 static fs::path config_in(const fs::path& dir, const std::string& text) {
   fs::create_directories(dir);
@@ -369,13 +387,7 @@ TEST(Checkpoint, AdhesiveSiloDischargeResumeGivesIdenticalRecords) {
   EXPECT_GT(column_nonzero(ck.pairs, "jkr_bonded"), 10u);
   ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
   EXPECT_EQ(summary_digest(b), summary_digest(a));
-  int compared = 0;
-  for (const auto& e : fs::directory_iterator(a)) {
-    if (e.path().extension() != ".csv") continue;
-    EXPECT_EQ(read_text(b / e.path().filename()), read_text(e.path())) << e.path().filename();
-    ++compared;
-  }
-  EXPECT_GE(compared, 3);
+  EXPECT_GE(expect_same_csv_records(a, b), 3);
 }
 
 // ---- kill -9 and signals -----------------------------------------------------------------------------
@@ -394,17 +406,12 @@ TEST(Checkpoint, SigtermedSiloRunLeavesNoSnapshotTheStraightRunLacks) {
   ASSERT_TRUE(wait_for([&] { return has_tmp(b); }, 30));
   ::kill(pid, SIGTERM);
   ASSERT_EQ(wait_exit(pid), io::kInterrupted);
-  auto listing = [](const fs::path& d) {
-    std::set<std::string> names;
-    for (const auto& e : fs::directory_iterator(d / "snapshots")) names.insert(e.path().filename().string());
-    return names;
-  };
   const std::string index = read_text(b / "snapshots.xdmf");
-  for (const std::string& f : listing(b)) EXPECT_HAS(index, f);  // every file written is indexed
-  EXPECT_EQ(listing(b), (std::set<std::string>{"snap_000000000.h5", "snap_000001000.h5"}));
+  for (const std::string& f : file_names(b / "snapshots")) EXPECT_HAS(index, f);  // every file written is indexed
+  EXPECT_EQ(file_names(b / "snapshots"), (std::set<std::string>{"snap_000000000.h5", "snap_000001000.h5"}));
   ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
   EXPECT_EQ(summary_digest(b), summary_digest(a));
-  EXPECT_EQ(listing(b), listing(a));
+  EXPECT_EQ(file_names(b / "snapshots"), file_names(a / "snapshots"));
   EXPECT_EQ(read_text(b / "snapshots.xdmf"), read_text(a / "snapshots.xdmf"));
 }
 
@@ -439,20 +446,9 @@ TEST(Checkpoint, ASnapshotThatCannotBeWrittenStopsTheRunAndItsResumeFinishesIt) 
   ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1 --steps 3500"), 0);
   EXPECT_EQ(summary_digest(b), summary_digest(a));
   EXPECT_EQ(read_text(b / "snapshots.xdmf"), read_text(a / "snapshots.xdmf"));
-  auto listing = [](const fs::path& d) {
-    std::set<std::string> names;
-    for (const auto& e : fs::directory_iterator(d)) names.insert(e.path().filename().string());
-    return names;
-  };
-  EXPECT_EQ(listing(b / "snapshots"), listing(a / "snapshots"));
-  EXPECT_GE(listing(a / "snapshots").size(), 3u);
-  int compared = 0;
-  for (const auto& e : fs::directory_iterator(a)) {
-    if (e.path().extension() != ".csv") continue;
-    EXPECT_EQ(read_text(b / e.path().filename()), read_text(e.path())) << e.path().filename();
-    ++compared;
-  }
-  EXPECT_GE(compared, 3);
+  EXPECT_EQ(file_names(b / "snapshots"), file_names(a / "snapshots"));
+  EXPECT_GE(file_names(a / "snapshots").size(), 3u);
+  EXPECT_GE(expect_same_csv_records(a, b), 3);
 }
 
 // A snapshot that cannot be written at step 0 (a file stands at the folder's name) ends the run
@@ -503,10 +499,7 @@ TEST(Checkpoint, AnOutputThatCannotBeWrittenAtTheEndIsNamedAndResumeWritesItAgai
   for (const char* k : {"pair_contacts", "wall_contacts"})
     EXPECT_EQ(line(read_text(b / "summary.json"), k), line(read_text(a / "summary.json"), k));
   EXPECT_NE(line(read_text(a / "summary.json"), "pair_contacts"), "\"pair_contacts\": 0,");
-  for (const auto& e : fs::directory_iterator(a)) {
-    if (e.path().extension() != ".csv") continue;
-    EXPECT_EQ(read_text(b / e.path().filename()), read_text(e.path())) << e.path().filename();
-  }
+  EXPECT_GE(expect_same_csv_records(a, b), 3);
   // A second resume finds the summary its state's: nothing written.
   ASSERT_EQ(cli("resume " + sh_quote(b) + " --threads 1"), 0);
   EXPECT_HAS(read_text(b / "run.log"), "summary.json is this state's: nothing written");
