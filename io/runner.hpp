@@ -1,6 +1,7 @@
 #pragma once
 // `granaria run`: output folder, logging, progress, summary.json.
 #include <cstdint>
+#include <exception>
 #include <string>
 
 #include <memory>
@@ -61,5 +62,16 @@ std::string phase_times_json(const PhaseTimes& p, int indent);
 std::shared_ptr<spdlog::logger> make_logger(const std::string& file, bool console);
 // Writes text to path via a temporary file and a rename (never a half-written file).
 void write_file_atomic(const std::string& path, const std::string& text);
+
+// Runs f; the message of a std::exception it throws is added to `failed` ("; " between) instead:
+// a recorder's on_finish writes its other files and summary keys, then throws them all.
+template <class F>
+void collect_failure(std::string& failed, F&& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    failed += (failed.empty() ? "" : "; ") + std::string(e.what());
+  }
+}
 
 }  // namespace granaria::io

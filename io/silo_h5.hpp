@@ -17,8 +17,8 @@ void check(herr_t e, const std::string& what);
 // and crashed at exit closing it again (SIGSEGV in H5F__close_cb): the image's I/O is ours.
 //
 // The core driver's buffer is handed over when the file closes (H5Pset_file_image_callbacks),
-// not copied out with H5Fget_file_image: a checkpoint of 500,000 spheres held its image twice
-// (peak RSS 1,277 MB against 862 MB writing to a file).
+// not copied out with H5Fget_file_image: a checkpoint of 500,000 spheres then held its image
+// twice (peak RSS 1,293 MB; 1,095 MB handed over; 862 MB when HDF5 wrote the file).
 class Image {  // the bytes of a closed file, in the buffer the core driver built them in
  public:
   Image() = default;

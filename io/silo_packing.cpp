@@ -114,11 +114,7 @@ Image MemoryFile::image() {
   id_ = -1;
   Handover& h = *handover_;
   const size_t end = size_t(ub) + (n > 0 ? size_t(n) : 0);
-  if (h.kept && h.kept_size < end) {  // space allocated but never written reads as zeros
-    auto* grown = static_cast<unsigned char*>(std::realloc(h.kept, end));
-    if (grown) std::memset(grown + h.kept_size, 0, end - h.kept_size), h.kept = grown, h.kept_size = end;
-  }
-  const bool whole = h.kept && h.kept_size >= end;
+  const bool whole = h.kept && h.kept_size >= end;  // the flush wrote to the allocated end
   Image img(whole ? h.kept : nullptr, size_t(ub), whole ? end - size_t(ub) : 0);
   if (whole) h.kept = nullptr;
   // The image starts with the superblock's signature.

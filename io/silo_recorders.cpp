@@ -226,22 +226,16 @@ class SettleRecorder final : public Recorder {
     const std::string file = (fs::path(dir_) / rc_.silo->settle.packing_file).string();
     // Both files tried, and the keys given, before a failure is thrown.
     std::string failed;
-    try {
+    collect_failure(failed, [&] {
       fs::create_directories(fs::path(file).parent_path());  // packing_file may name a sub-folder
       save_packing(file, sim, H);
-    } catch (const std::exception& e) {
-      failed = e.what();
-    }
+    });
     const size_t n = P.size();
     std::ostringstream o;
     o.precision(8);
     o << "time_s,ke_per_particle_J\n";
     for (size_t k = 0; k + 1 < hist_.size(); k += 2) o << hist_[k] << ',' << hist_[k + 1] << '\n';
-    try {
-      write_file_atomic((fs::path(dir_) / "settle.csv").string(), o.str());
-    } catch (const std::exception& e) {
-      failed += (failed.empty() ? "" : "; ") + std::string(e.what());
-    }
+    collect_failure(failed, [&] { write_file_atomic((fs::path(dir_) / "settle.csv").string(), o.str()); });
     j.boolean("settled", settled_)
         .num("settle_ke_threshold_J_per_particle", rc_.silo->settle.ke_per_particle_J)
         .num("ke_per_particle_J", n ? sim.kinetic_energy() / double(n) : 0.0)
@@ -655,11 +649,7 @@ class DischargeRecorder final : public Recorder {
     const fs::path dir(dir_);
     std::string failed;
     auto put = [&failed](const std::string& path, const std::string& text) {
-      try {
-        write_file_atomic(path, text);
-      } catch (const std::exception& e) {
-        failed += (failed.empty() ? "" : "; ") + std::string(e.what());
-      }
+      collect_failure(failed, [&] { write_file_atomic(path, text); });
     };
     {  // removed particles
       std::ostringstream o;
@@ -776,11 +766,9 @@ class SnapshotRecorder final : public Recorder {
     // The end's snapshot, unless a signal stopped the run: its resume goes on from this step,
     // and a snapshot here would be one a run never stopped does not write.
     std::string failed;  // the keys are given before a failure is thrown
-    try {
+    collect_failure(failed, [&] {
       if (!interrupted_ && (entries_.empty() || entries_.back().time != sim.time())) write(sim);
-    } catch (const std::exception& e) {
-      failed = e.what();
-    }
+    });
     j.integer("snapshots", int64_t(entries_.size()))
         .str("snapshot_index", (fs::path(dir_) / "snapshots.xdmf").string());
     if (!failed.empty()) throw std::runtime_error(failed);
