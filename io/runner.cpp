@@ -284,8 +284,8 @@ RunOutcome drive(RunContext& ctx) {
     // to run.steps.
     const std::string steps = total != rc.steps ? fmt::format(" --steps {}", total) : "";
     log->error("the run stops here; {}", ck.empty()
-        ? fmt::format("no checkpoint to resume from: once the cause is fixed, run it again with --force "
-                      "(it replaces this folder's outputs)")
+        ? fmt::format("no checkpoint to resume from: once the cause is fixed, run it again with --force{} "
+                      "(it replaces this folder's outputs)", steps)
         : fmt::format("once the cause is fixed, resume from {} with: granaria resume {}{}", ck.front(), dir.string(), steps));
   }
   // Always at the end of a run, unless it blew up (a non-physical state is no restart point) or
@@ -362,7 +362,7 @@ RunOutcome drive(RunContext& ctx) {
       log->error("{} failure(s) writing the outputs (above)", nf);
     else if (ck.empty())
       log->error("{} failure(s) writing the outputs (above), and no checkpoint to write them from: once "
-                 "the cause is fixed, run again with --force (it replaces this folder's outputs)", nf);
+                 "the cause is fixed, run again with --force{} (it replaces this folder's outputs)", nf, steps);
     else
       log->error("{} failure(s) writing the outputs (above); once the cause is fixed, `granaria resume {}{}` "
                  "writes them again from {}{}", nf, dir.string(), steps, ck.front(),

@@ -19,10 +19,11 @@ void inside_run_folder(Tab& t, const std::string& k, const std::string& v, bool 
   if (p.is_absolute()) t.fail(k, "must be a path inside the run folder, not the absolute '" + v + "'");
   for (const auto& part : p)
     if (part == "..") t.fail(k, "must be a path inside the run folder, without '..' ('" + v + "')");
-  const std::string first = p.begin()->string();
+  const std::filesystem::path q = p.lexically_normal();  // ./checkpoints/x is checkpoints/x
+  const std::string first = q.begin()->string();
   if (first == "checkpoints" || first == "blowup")
     t.fail(k, "must not be in the run's " + first + " folder ('" + v + "')");
-  if (file && (p.extension() != ".h5" || p.stem().empty()))
+  if (file && (q.extension() != ".h5" || q.stem().empty()))
     t.fail(k, "must name an HDF5 file, NAME.h5, inside the run folder ('" + v + "')");
 }
 

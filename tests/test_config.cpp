@@ -287,9 +287,10 @@ TEST(Config, OutputPathsThatLeaveTheRunFolderAreRejected) {
   }
   // Nor over the run's own files: its config, log, summary, records or checkpoints.
   for (const std::string v : {"../packing.h5", "config.toml", "run.log", "summary.json", "checkpoints/ckpt_000000000400.h5",
-                              "sub/", "."})
+                              "./checkpoints/ckpt_000000000400.h5", "./blowup/x.h5", "sub/", "."})
     EXPECT_NE(message("fill.toml", "settle.packing_file=\"" + v + "\"").find("settle.packing_file"), std::string::npos) << v;
-  EXPECT_NE(message("hard.toml", "snapshots.folder=\"checkpoints\"").find("snapshots.folder"), std::string::npos);
+  for (const std::string v : {"checkpoints", "./checkpoints", "blowup/snaps"})
+    EXPECT_NE(message("hard.toml", "snapshots.folder=\"" + v + "\"").find("snapshots.folder"), std::string::npos) << v;
   EXPECT_EQ(message("hard.toml", "snapshots.folder=\"frames/a\""), "accepted");
   EXPECT_EQ(message("fill.toml", "settle.packing_file=\"out/packing.h5\""), "accepted");
 }
