@@ -83,18 +83,22 @@ RunOutcome run_simulation(const RunConfig& rc, const RunOptions& opt) {
     throw InputError("output folder " + dir.string() + ": cannot create or open it: " + e.code().message());
   }
   // A fresh run (--force into an old folder) must not mix with an earlier run's checkpoints:
-  // resume would pick the old newest one, and pruning would delete the new ones. Kept aside.
-  std::string old_ckpt;
-  if (fs::exists(dir / "checkpoints")) {
+  // resume would pick the old newest one, and pruning would delete the new ones. Nor may its
+  // summary stay as this run's if this one fails before writing its own. Both kept aside.
+  std::vector<std::string> moved;
+  if (fs::exists(dir / "checkpoints") || fs::exists(dir / "summary.json")) {
     // Unique even for two forced runs within one second (seen in the test suite).
-    const std::string stem = "checkpoints.replaced-" + std::to_string(std::time(nullptr));
-    old_ckpt = (dir / stem).string();
-    for (int k = 1; fs::exists(old_ckpt); ++k) old_ckpt = (dir / (stem + "-" + std::to_string(k))).string();
-    fs::rename(dir / "checkpoints", old_ckpt);
+    const std::string stamp = "replaced-" + std::to_string(std::time(nullptr));
+    std::string tag = stamp;
+    for (int k = 1; fs::exists(dir / ("checkpoints." + tag)) || fs::exists(dir / ("summary." + tag + ".json")); ++k)
+      tag = stamp + "-" + std::to_string(k);
+    for (const auto& [from, to] : {std::pair{std::string("checkpoints"), "checkpoints." + tag},
+                                   std::pair{std::string("summary.json"), "summary." + tag + ".json"}})
+      if (fs::exists(dir / from)) fs::rename(dir / from, dir / to), moved.push_back((dir / to).string());
   }
   write_file_atomic((dir / "config.toml").string(), rc.resolved_toml);
   auto log = make_logger((dir / "run.log").string(), opt.console);
-  if (!old_ckpt.empty()) log->warn("an earlier run's checkpoints were moved to {}", old_ckpt);
+  for (const auto& m : moved) log->warn("an earlier run's {} was moved to {}", fs::path(m).stem().stem().string(), m);
   for (auto& w : rc.warnings) log->warn("{}", w);
 
   const int threads = opt.threads >= 0 ? opt.threads : rc.threads;

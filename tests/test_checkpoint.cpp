@@ -624,10 +624,18 @@ TEST(Checkpoint, ForcedFreshRunMovesAnEarlierRunsCheckpointsAside) {
   const auto files = io::list_checkpoints(d.string());
   ASSERT_EQ(files.size(), 1u);  // only the new run's: resume cannot pick the old step 400
   EXPECT_EQ(fs::path(files[0]).filename(), "ckpt_000000000200.h5");
-  bool moved = false;
-  for (const auto& e : fs::directory_iterator(d))
-    moved = moved || e.path().filename().string().rfind("checkpoints.replaced-", 0) == 0;
-  EXPECT_TRUE(moved);
+  // The earlier run's summary too: summary.json is this run's own.
+  int moved = 0;
+  for (const auto& e : fs::directory_iterator(d)) {
+    const std::string f = e.path().filename().string();
+    moved += f.rfind("checkpoints.replaced-", 0) == 0;
+    if (f.rfind("summary.replaced-", 0) == 0) {
+      ++moved;
+      EXPECT_HAS(read_text(e.path()), "\"steps\": 400,");
+    }
+  }
+  EXPECT_EQ(moved, 2);
+  EXPECT_HAS(read_text(d / "summary.json"), "\"steps\": 200,");
 }
 
 TEST(Checkpoint, ConfigSectionIsValidated) {
