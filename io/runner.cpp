@@ -256,6 +256,9 @@ RunOutcome drive(RunContext& ctx) {
   };
   std::string error;
   bool stopped_by_output = false;
+  // The hints' resume and rerun keep --steps: without it resume would go on to run.steps (from a
+  // checkpoint at an earlier run's end, or an ended run's).
+  const std::string steps = total != rc.steps ? fmt::format(" --steps {}", total) : "";
   out.exit_reason = total != rc.steps ? "step_limit" : "completed";
   try {
     if (!ended_by.empty())
@@ -284,9 +287,6 @@ RunOutcome drive(RunContext& ctx) {
     stopped_by_output = true;
     const auto ck = list_checkpoints(ctx.dir);
     log->error("{}", error);
-    // --steps: the newest checkpoint may be at an earlier run's end, which resume would extend
-    // to run.steps.
-    const std::string steps = total != rc.steps ? fmt::format(" --steps {}", total) : "";
     log->error("the run stops here; {}", ck.empty()
         ? fmt::format("no checkpoint to resume from: once the cause is fixed, run it again with --force{} "
                       "(it replaces this folder's outputs)", steps)
@@ -357,9 +357,8 @@ RunOutcome drive(RunContext& ctx) {
   }
   if (!output_errors.empty()) {
     if (out.exit_code == kOk) out.exit_code = kError;
-    // resume of an ended run whose summary is not its state's writes the outputs again
-    // (--steps: to that end, not on to run.steps). Not after a blow-up: it would run into it.
-    const std::string steps = total != rc.steps ? fmt::format(" --steps {}", total) : "";
+    // resume of an ended run whose summary is not its state's writes the outputs again. Not
+    // after a blow-up: it would run into it.
     const auto ck = list_checkpoints(ctx.dir);
     const size_t nf = output_errors.size();
     if (out.exit_code == kBlowUp)
